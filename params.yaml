@@ -1,0 +1,39 @@
+# Parameters of the WN&CNets pipeline. SI units; every key is required (paperlib.config).
+
+seed: 2024                      # master seed; every random draw uses (seed, stage, item index)
+d_tol_m: 0.2                    # waypoint pass tolerance d_tol (paper Sec. II-B)
+
+vehicle:                        # the paper's vehicle: < 200 g, thrust-to-weight ~2.2 (README: sources)
+  mass_kg: 0.195                # all-up mass m
+  thrust_min_N: 0.1             # idle thrust (rotors never stop in flight)
+  thrust_max_N: 4.2             # max collective thrust: TWR = 4.2 / (0.195 * 9.81) = 2.20
+  inertia_kgm2: [1.5e-4, 1.5e-4, 2.6e-4]  # diag(J): point-mass estimate of a 3-inch frame
+  drag_per_s: [0.3, 0.3, 0.1]   # diag(D) of the linear rotor-drag term R D R^T v
+  omega_max_rad_s: [10.0, 10.0, 3.0]      # body-rate bound |omega|
+  torque_max_Nm: [0.05, 0.05, 0.01]       # body-torque bound |tau|
+
+box:                            # flight box for sampling (paper Sec. III-B)
+  min_m: [-5.0, -5.0, 0.4]      # lower corner
+  max_m: [5.0, 5.0, 2.0]        # upper corner
+
+sim:                            # closed-loop simulator (paper Sec. III-B)
+  dt_s: 0.0025                  # RK4 integration step
+  control_period_s: 0.01        # controller period (100 Hz, as in the paper's flights)
+  rate_gain_per_s: [40.0, 40.0, 20.0]     # P gain of the body-rate loop: tau = J K (omega_c - omega)
+  thrust_tau_s: 0.0             # first-order thrust time constant (0 = thrust follows the command)
+  delay_s: 0.03                 # observation delay (paper: ~30 ms)
+  arrival_radius_m: 0.2         # t_f = first time within this distance of the final waypoint
+
+planner:                        # time-optimal planner (CasADi + IPOPT)
+  nodes_per_m: 8.0              # shooting nodes per metre of straight-line leg length
+  nodes_min: 20                 # fewest nodes per leg
+  nodes_max: 80                 # most nodes per leg
+  nodes_step: 10                # node counts are rounded up to this step (solvers are cached per count)
+  rk4_substeps: 1               # RK4 steps per shooting interval
+  max_iter: 3000                # IPOPT iteration cap
+  tol: 1.0e-6                   # IPOPT convergence tolerance
+  max_cpu_s: 600.0              # IPOPT wall-time cap per solve
+  linear_solver: mumps          # IPOPT linear solver
+  codegen: true                 # compile the NLP to C once (cached in ~/.cache/paperlib or $PAPERLIB_CACHE)
+  codegen_flags: "-O1"          # C compiler flags for that code
+  validate_tol_m: 0.02          # max position error when the solution is re-integrated finely

@@ -1,0 +1,165 @@
+"""Load and validate ``params.yaml`` into frozen, typed objects.
+
+Every section is a pydantic model that forbids unknown keys and requires every key,
+so a typo, a missing entry, a wrong type or an out-of-range value fails at load time
+with :class:`ConfigError` naming the key and the offending value.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from paperlib.quad import GRAVITY, Vehicle
+
+PosFloat = Annotated[float, Field(gt=0)]
+NonNegFloat = Annotated[float, Field(ge=0)]
+Vec3 = tuple[float, float, float]
+PosVec3 = tuple[PosFloat, PosFloat, PosFloat]
+NonNegVec3 = tuple[NonNegFloat, NonNegFloat, NonNegFloat]
+
+
+class ConfigError(ValueError):
+    """``params.yaml`` (or a section of it) is invalid; the message names key and value."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class VehicleParams(_Section):
+    """Quadrotor parameters (paper Sec. III-A vehicle, see README for sources)."""
+
+    mass_kg: PosFloat
+    thrust_min_N: NonNegFloat
+    thrust_max_N: PosFloat
+    inertia_kgm2: PosVec3
+    drag_per_s: NonNegVec3
+    omega_max_rad_s: PosVec3
+    torque_max_Nm: PosVec3
+
+    @model_validator(mode="after")
+    def _thrust(self) -> VehicleParams:
+        if self.thrust_min_N >= self.thrust_max_N:
+            raise ValueError(
+                f"thrust_min_N ({self.thrust_min_N}) must be below thrust_max_N ({self.thrust_max_N})"
+            )
+        if self.thrust_max_N <= self.mass_kg * GRAVITY:
+            raise ValueError(
+                f"thrust_max_N ({self.thrust_max_N}) cannot lift mass_kg ({self.mass_kg}): "
+                f"hover needs {self.mass_kg * GRAVITY:.3f} N"
+            )
+        return self
+
+    def to_vehicle(self) -> Vehicle:
+        return Vehicle(**self.model_dump())
+
+
+class BoxParams(_Section):
+    """Axis-aligned flight box (m, world frame) for task sampling and waypoint checks."""
+
+    min_m: Vec3
+    max_m: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoxParams:
+        for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
+            if lo >= hi:
+                raise ValueError(f"box {axis}: min_m ({lo}) must be below max_m ({hi})")
+        return self
+
+
+class SimParams(_Section):
+    """Closed-loop simulator (paper Sec. III-B)."""
+
+    dt_s: PosFloat
+    control_period_s: PosFloat
+    rate_gain_per_s: PosVec3
+    thrust_tau_s: NonNegFloat
+    delay_s: NonNegFloat
+    arrival_radius_m: PosFloat
+
+    @model_validator(mode="after")
+    def _multiples(self) -> SimParams:
+        for name in ("control_period_s", "delay_s"):
+            val = getattr(self, name)
+            n = val / self.dt_s
+            if abs(n - round(n)) > 1e-6:
+                raise ValueError(f"{name} ({val}) must be a whole multiple of dt_s ({self.dt_s})")
+        return self
+
+
+class PlannerParams(_Section):
+    """Time-optimal planner (paper Sec. II-B; Foehn et al. 2021)."""
+
+    nodes_per_m: PosFloat
+    nodes_min: Annotated[int, Field(ge=4)]
+    nodes_max: Annotated[int, Field(ge=4)]
+    nodes_step: Annotated[int, Field(ge=1)]
+    rk4_substeps: Annotated[int, Field(ge=1)]
+    max_iter: Annotated[int, Field(ge=1)]
+    tol: PosFloat
+    max_cpu_s: PosFloat
+    linear_solver: str
+    codegen: bool
+    codegen_flags: str
+    validate_tol_m: PosFloat
+
+    @model_validator(mode="after")
+    def _nodes(self) -> PlannerParams:
+        if self.nodes_min > self.nodes_max:
+            raise ValueError(
+                f"nodes_min ({self.nodes_min}) must not exceed nodes_max ({self.nodes_max})"
+            )
+        return self
+
+
+class Params(_Section):
+    """The whole ``params.yaml``."""
+
+    seed: Annotated[int, Field(ge=0)]
+    d_tol_m: PosFloat
+    vehicle: VehicleParams
+    box: BoxParams
+    sim: SimParams
+    planner: PlannerParams
+
+
+def _format(err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "<root>"
+        val = e.get("input")
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "missing":
+            lines.append(f"{key}: missing key")
+        elif e["type"] == "extra_forbidden":
+            lines.append(f"{key}: unknown key (value {val!r})")
+        else:
+            lines.append(f"{key}: {msg} (got {val!r})")
+    return "; ".join(lines)
+
+
+def parse(data: Any, source: str = "params") -> Params:
+    """Validate a parsed mapping into :class:`Params`; raise :class:`ConfigError`."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at top level, got {type(data).__name__}")
+    try:
+        return Params.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(f"{source}: {_format(err)}") from None
+
+
+def load(path: str | Path = "params.yaml") -> Params:
+    """Read and validate a ``params.yaml`` file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read: {err}") from None
+    return parse(data, str(path))

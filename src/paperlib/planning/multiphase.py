@@ -1,0 +1,153 @@
+"""Fast time-optimal planner: one phase per waypoint, each with its own free duration.
+
+The same optimum as CPC (Foehn et al. 2021) without progress variables: the flight is
+split at the waypoints into phases of ``n_j`` RK4 shooting intervals of length
+``T_j / n_j``; the objective is ``sum_j T_j``; the tolerance constraint
+``|p - w_j|^2 (+ heading error^2) <= d_tol^2`` (paper eqs. cpc:origin, cpc:yaw) is
+imposed at the phase junction. Since the waypoint order is fixed, each waypoint is
+passed at exactly one junction, which is what the complementarity constraints of CPC
+enforce at the cost of a harder NLP. One compiled NLP per node-count tuple is reused
+across tasks (waypoints and start are NLP parameters).
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from paperlib import quad
+from paperlib.config import PlannerParams
+from paperlib.planning import transcription as tr
+from paperlib.planning.problem import Task
+from paperlib.planning.trajectory import PlanningError, Status, Trajectory, validate
+
+
+class MultiPhasePlanner:
+    """Time-optimal planner with one free duration per leg.
+
+    Parameters
+    ----------
+    vehicle : the quadrotor.
+    params : planner settings (nodes, IPOPT, code generation).
+    d_tol : waypoint pass tolerance, m.
+    """
+
+    name = "multiphase"
+
+    def __init__(self, vehicle: quad.Vehicle, params: PlannerParams, d_tol: float) -> None:
+        self.veh, self.pp, self.d_tol = vehicle, params, d_tol
+        self._F = quad.rk4_casadi(vehicle, params.rk4_substeps)
+        self._solvers: dict[tuple, tuple] = {}
+
+    # ------------------------------------------------------------------ NLP
+    def _build(self, ns: tuple[int, ...], heading: bool, end_hover: bool) -> tuple:
+        key = (ns, heading, end_hover)
+        if key in self._solvers:
+            return self._solvers[key]
+        M, N = len(ns), sum(ns)
+        X = ca.MX.sym("X", quad.NX, N + 1)
+        U = ca.MX.sym("U", quad.NU, N)
+        T = ca.MX.sym("T", M)
+        par = ca.MX.sym("par", 4 + 4 * M)
+        p0, yaw0 = par[0:3], par[3]
+        W = ca.reshape(par[4 : 4 + 3 * M], 3, M)
+        psi = par[4 + 3 * M :]
+        dts = ca.horzcat(*[ca.repmat(T[j] / ns[j], 1, ns[j]) for j in range(M)])
+        Xn = self._F.map(N, "serial")(X[:, :-1], U, dts)
+        g = [ca.vec(Xn - X[:, 1:])]
+        lb, ub = [np.zeros(quad.NX * N)], [np.zeros(quad.NX * N)]
+        x0 = ca.vertcat(
+            p0, ca.DM.zeros(3), ca.cos(yaw0 / 2), 0, 0, ca.sin(yaw0 / 2), ca.DM.zeros(3)
+        )
+        g.append(X[:, 0] - x0)
+        lb.append(np.zeros(quad.NX))
+        ub.append(np.zeros(quad.NX))
+        ends = np.cumsum(ns)
+        for j in range(M - 1):
+            d = X[0:3, ends[j]] - W[:, j]
+            e = ca.dot(d, d)
+            if heading:
+                e = e + tr.heading_error(X[6:10, ends[j]], psi[j]) ** 2
+            g.append(e)
+            lb.append([0.0])
+            ub.append([self.d_tol**2])
+        dummy = Task(np.zeros(3), np.zeros((M, 3)), end_hover=end_hover)
+        ge, lbe, ube = tr.end_constraints(
+            X[:, N], W[:, M - 1], dummy, self.d_tol, psi[M - 1] if heading else None
+        )
+        g, lb, ub = g + ge, lb + lbe, ub + ube
+        z = ca.vertcat(ca.vec(X), ca.vec(U), T)
+        nlp = {"x": z, "f": ca.sum1(T), "g": ca.vertcat(*g), "p": par}
+        tag = f"mp_{'_'.join(map(str, ns))}{'_h' if heading else ''}{'_e' if end_hover else ''}"
+        solver = tr.make_solver(
+            nlp, self.pp, tag, f"{self.veh}|{self.d_tol}|{self.pp.rk4_substeps}"
+        )
+        xl, xu, ul, uu = tr.state_input_bounds(self.veh, N)
+        lbx = np.concatenate([xl, ul, np.full(M, 0.02)])
+        ubx = np.concatenate([xu, uu, np.full(M, 60.0)])
+        built = (solver, lbx, ubx, np.concatenate(lb), np.concatenate(ub))
+        self._solvers[key] = built
+        return built
+
+    # ------------------------------------------------------------------ API
+    def plan(
+        self, task: Task, nodes: tuple[int, ...] | None = None, strict: bool = True
+    ) -> Trajectory:
+        """Plan ``task``; raise :class:`PlanningError` on failure (or return it, ``strict=False``).
+
+        Parameters
+        ----------
+        task : the flight.
+        nodes : shooting intervals per leg; default from the leg lengths.
+        """
+        ns = nodes or tr.nodes_for_legs(task, self.pp)
+        if len(ns) != task.n_waypoints:
+            raise ValueError(f"nodes {ns} must give one count per waypoint ({task.n_waypoints})")
+        t0 = time.perf_counter()
+        solver, lbx, ubx, lbg, ubg = self._build(ns, task.headings is not None, task.end_hover)
+        setup_s = time.perf_counter() - t0
+        M, N = len(ns), sum(ns)
+        # Initial guess: nodes spaced so each phase gets its share of the guessed time.
+        Xg, Ug, reach, _ = tr.initial_guess(task, self.veh, np.linspace(0, 1, 2))
+        bounds = np.concatenate([[0.0], reach])
+        tn = np.concatenate(
+            [np.linspace(bounds[j], bounds[j + 1], ns[j], endpoint=False) for j in range(M)]
+            + [[bounds[-1]]]
+        )
+        Xg, Ug, _, _ = tr.initial_guess(task, self.veh, tn / bounds[-1])
+        z0 = np.concatenate([Xg.ravel("F"), Ug.ravel("F"), np.diff(bounds)])
+        psi = task.headings if task.headings is not None else np.zeros(M)
+        par = np.concatenate([task.start, [task.start_yaw], task.waypoints.ravel(), psi])
+        z, stats = tr.solve(solver, x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
+        stats.update(solver=self.name, setup_s=setup_s, nodes=list(ns))
+        X = z[: quad.NX * (N + 1)].reshape(N + 1, quad.NX)
+        U = z[quad.NX * (N + 1) : quad.NX * (N + 1) + quad.NU * N].reshape(N, quad.NU)
+        T = z[-M:]
+        t = np.concatenate([[0.0], np.cumsum(np.repeat(T / np.asarray(ns), ns))])
+        traj = Trajectory(t, X, U, np.cumsum(T), task, Status.SUCCESS, stats)
+        return finish(traj, self.veh, self.d_tol, self.pp, strict)
+
+
+def finish(
+    traj: Trajectory, veh: quad.Vehicle, d_tol: float, pp: PlannerParams, strict: bool
+) -> Trajectory:
+    """Attach the verdict of IPOPT and of :func:`validate`; raise if ``strict`` and not good."""
+    stats = dict(traj.stats)
+    if not stats["success"]:
+        status = Status.SOLVER_FAILED
+        stats["problems"] = [f"IPOPT: {stats['return_status']}"]
+    else:
+        stats["problems"] = validate(traj, veh, d_tol, pp.validate_tol_m)
+        status = Status.INVALID if stats["problems"] else Status.SUCCESS
+    out = Trajectory(traj.t, traj.x, traj.u, traj.wp_times, traj.task, status, stats)
+    if strict and not out.ok:
+        raise PlanningError(
+            f"{stats['solver']} failed on {traj.task.name} (start {traj.task.start.round(3)}, "
+            f"waypoints {traj.task.waypoints.round(3).tolist()}): {status.value}, "
+            f"IPOPT '{stats['return_status']}' after {stats['iterations']} iterations; "
+            f"{'; '.join(stats['problems'])}",
+            out,
+        )
+    return out

@@ -1,0 +1,245 @@
+"""Batch closed-loop simulator of the quadrotor of :mod:`paperlib.quad` (paper Sec. III-B).
+
+A controller sees a delayed observation and commands collective thrust and body rates;
+an inner proportional body-rate loop turns the rate command into torques. Everything is
+vectorised over a batch of ``B`` independent vehicles (a single vehicle is ``B = 1``).
+
+Timing. The true state is integrated with :func:`paperlib.quad.rk4_numpy` at step
+``sim.dt_s``. The controller runs every ``sim.control_period_s`` (a whole multiple of the
+step) and its command is held constant until the next call. At every integration step:
+
+* thrust: the command is clipped to ``[thrust_min_N, thrust_max_N]``; the actual thrust
+  follows it through a first-order lag of time constant ``sim.thrust_tau_s`` (exact
+  exponential update; the RK4 step uses the exact mean thrust over the step), or equals
+  it when the time constant is 0;
+* torque: ``tau = J K (omega_c - omega)`` from the true body rate at the start of the
+  step, ``omega_c`` clipped to ``+-omega_max_rad_s``, ``tau`` clipped to ``+-torque_max_Nm``;
+* the quaternion is renormalised after the step.
+
+The observation at time ``t`` is ``[x(t - d), T(t - d)]`` with ``d = sim.delay_s`` (a
+whole multiple of the step), taken from a FIFO of the per-step observations; before
+``t = 0`` the history is the initial state with the initial thrust.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from paperlib import quad
+from paperlib.config import SimParams
+
+NOBS = quad.NX + 1  #: observation dimension: state (13) and actual collective thrust (N)
+
+
+class Controller(Protocol):
+    """Policy called at the control instants.
+
+    ``obs`` (B, 14) is the delayed observation ``[state (13, quad.py layout), thrust T (N)]``;
+    the return (B, 4) is ``[T_c (N), omega_c (3, rad/s, body frame)]``.
+    """
+
+    def __call__(self, t: float, obs: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Recorded closed-loop run, sampled at the K control instants.
+
+    Attributes
+    ----------
+    t : (K,) control instants (s), ``t[0] = 0``.
+    x : (B, K, 13) true states at those instants (quad.py layout, world/body frames).
+    thrust : (B, K) actual collective thrust at those instants (N).
+    cmd : (B, K, 4) clipped command ``[T_c (N), omega_c (rad/s, body)]`` applied from that
+        instant to the next (the last row is the command the controller returned there).
+    obs : (B, K, 14) delayed observation given to the controller at that instant.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    thrust: np.ndarray
+    cmd: np.ndarray
+    obs: np.ndarray
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(B, K, 3) true positions (m, world frame)."""
+        return self.x[..., quad.P]
+
+
+def _steps(value: float, dt: float, name: str) -> int:
+    n = round(value / dt)
+    if abs(value / dt - n) > 1e-6:  # same criterion as config.SimParams
+        raise ValueError(f"sim.{name} ({value}) must be a whole multiple of dt_s ({dt})")
+    return n
+
+
+def simulate(
+    x0: np.ndarray,
+    controller: Controller,
+    vehicle: quad.Vehicle,
+    sim: SimParams,
+    t_max: float,
+    stop: Callable[[float, np.ndarray], np.ndarray] | None = None,
+    thrust0: float | np.ndarray | None = None,
+) -> SimResult:
+    """Simulate ``B`` vehicles in closed loop with ``controller``.
+
+    Parameters
+    ----------
+    x0 : (B, 13) or (13,) initial true states (quad.py layout).
+    controller : see :class:`Controller`; called at ``t = 0, Tc, 2 Tc, ...``.
+    vehicle : physical parameters and limits.
+    sim : integration step, control period, rate gain, thrust lag, delay.
+    t_max : final time (s); the last control instant is at or before ``t_max``.
+    stop : optional ``stop(t, x (B, 13)) -> (B,) bool``, checked at the control instants;
+        the run ends at the first instant where it is True for every vehicle.
+    thrust0 : actual thrust at ``t = 0`` (N), scalar or (B,); default hover thrust ``m g``.
+
+    Returns
+    -------
+    SimResult with leading batch axis ``B`` (also for a (13,) ``x0``).
+    """
+    x = quad.check_state(np.atleast_2d(np.asarray(x0, dtype=float)), "x0").copy()
+    if x.ndim != 2:
+        raise ValueError(f"x0 must have shape (B, 13) or (13,), got {np.shape(x0)}")
+    if not (np.isfinite(t_max) and t_max >= 0):
+        raise ValueError(f"t_max must be finite and >= 0, got {t_max}")
+    B = x.shape[0]
+    dt = sim.dt_s
+    n_sub = _steps(sim.control_period_s, dt, "control_period_s")
+    n_delay = _steps(sim.delay_s, dt, "delay_s")
+    if n_sub < 1:
+        raise ValueError(f"sim.control_period_s ({sim.control_period_s}) is below dt_s ({dt})")
+    n_ctrl = int(np.floor(t_max / sim.control_period_s + 1e-9)) + 1
+
+    T0 = vehicle.hover_thrust_N if thrust0 is None else thrust0
+    thrust = np.broadcast_to(np.asarray(T0, dtype=float), (B,)).copy()
+    if not np.all(np.isfinite(thrust)):
+        raise ValueError(f"thrust0 must be finite, got {T0}")
+
+    J = np.asarray(vehicle.inertia_kgm2)
+    JK = J * np.asarray(sim.rate_gain_per_s)
+    tau_max = np.asarray(vehicle.torque_max_Nm)
+    w_max = np.asarray(vehicle.omega_max_rad_s)
+    lag = np.exp(-dt / sim.thrust_tau_s) if sim.thrust_tau_s > 0 else 0.0
+    # Mean of T over one step, as a fraction of the start-of-step gap to the command.
+    lag_mean = sim.thrust_tau_s / dt * (1.0 - lag) if sim.thrust_tau_s > 0 else 0.0
+
+    def observe() -> np.ndarray:
+        return np.concatenate([x, thrust[:, None]], axis=1)
+
+    # history[0] is the observation of d seconds ago once the current one is appended.
+    history: deque[np.ndarray] = deque([observe()] * n_delay, maxlen=n_delay + 1)
+
+    rec_x = np.empty((B, n_ctrl, quad.NX))
+    rec_T = np.empty((B, n_ctrl))
+    rec_cmd = np.empty((B, n_ctrl, 4))
+    rec_obs = np.empty((B, n_ctrl, NOBS))
+    K = n_ctrl
+    for k in range(n_ctrl):
+        t = k * sim.control_period_s
+        history.append(observe())
+        obs = history[0].copy()
+        cmd = np.asarray(controller(t, obs.copy()), dtype=float)
+        if cmd.shape != (B, 4):
+            raise ValueError(f"controller at t={t:.4f} s returned shape {cmd.shape}, want {(B, 4)}")
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError(f"controller at t={t:.4f} s returned a non-finite command")
+        T_c = np.clip(cmd[:, 0], vehicle.thrust_min_N, vehicle.thrust_max_N)
+        w_c = np.clip(cmd[:, 1:], -w_max, w_max)
+        rec_x[:, k], rec_T[:, k], rec_obs[:, k] = x, thrust, obs
+        rec_cmd[:, k, 0], rec_cmd[:, k, 1:] = T_c, w_c
+        if k == n_ctrl - 1 or (stop is not None and np.all(stop(t, x.copy()))):
+            K = k + 1
+            break
+        for i in range(n_sub):
+            if i > 0:
+                history.append(observe())
+            tau = np.clip(JK * (w_c - x[:, quad.W]), -tau_max, tau_max)
+            T_step = T_c + (thrust - T_c) * lag_mean
+            x = quad.rk4_numpy(x, np.concatenate([T_step[:, None], tau], axis=1), dt, vehicle)
+            x[:, quad.Q] /= np.linalg.norm(x[:, quad.Q], axis=1, keepdims=True)
+            thrust = T_c + (thrust - T_c) * lag
+
+    t_rec = np.arange(K) * sim.control_period_s
+    return SimResult(t_rec, rec_x[:, :K], rec_T[:, :K], rec_cmd[:, :K], rec_obs[:, :K])
+
+
+# --------------------------------------------------------------------------------------
+# Waypoint passes on the piecewise-linear interpolation of a recorded path
+# --------------------------------------------------------------------------------------
+
+
+def _segments(t: np.ndarray, path: np.ndarray, point: np.ndarray):
+    """Segment increments ``d`` (B, S, 3), ``start - point`` (B, S, 3), start times, durations."""
+    t = np.asarray(t, dtype=float)
+    path = np.asarray(path, dtype=float)
+    if path.ndim != 3 or path.shape[-1] != 3 or path.shape[1] != t.shape[0] or t.ndim != 1:
+        raise ValueError(f"need t (K,) and path (B, K, 3), got {t.shape} and {path.shape}")
+    point = np.broadcast_to(np.asarray(point, dtype=float), (path.shape[0], 3))
+    if path.shape[1] == 1:  # a single sample: one degenerate segment
+        path, t = np.concatenate([path, path], axis=1), np.concatenate([t, t])
+    return np.diff(path, axis=1), path[:, :-1] - point[:, None, :], t[:-1], np.diff(t)
+
+
+def closest_approach(
+    t: np.ndarray, path: np.ndarray, point: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum distance of the piecewise-linear path to ``point`` and when it occurs.
+
+    Parameters
+    ----------
+    t : (K,) sample times (s), increasing.
+    path : (B, K, 3) positions (m) at those times; linearly interpolated between samples.
+    point : (3,) or (B, 3) waypoint position (m).
+
+    Returns
+    -------
+    dist : (B,) minimum distance (m).
+    t_at : (B,) time of the minimum (s), interpolated within the segment (first if tied).
+    """
+    d, ap, t0, dts = _segments(t, path, point)
+    dd = np.einsum("bsi,bsi->bs", d, d)
+    s = np.clip(-np.einsum("bsi,bsi->bs", ap, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    dist = np.linalg.norm(ap + s[..., None] * d, axis=-1)
+    j = np.argmin(dist, axis=1)
+    b = np.arange(dist.shape[0])
+    return dist[b, j], t0[j] + s[b, j] * dts[j]
+
+
+def first_arrival(t: np.ndarray, path: np.ndarray, point: np.ndarray, radius: float) -> np.ndarray:
+    """First time the piecewise-linear path is within ``radius`` of ``point``.
+
+    Solves ``|a + s d - point| = radius`` for the entry ``s`` in [0, 1] on each segment.
+
+    Parameters
+    ----------
+    t : (K,) sample times (s), increasing.
+    path : (B, K, 3) positions (m).
+    point : (3,) or (B, 3) centre of the sphere (m).
+    radius : sphere radius (m), > 0.
+
+    Returns
+    -------
+    (B,) arrival time (s); ``t[0]`` if the path starts inside, NaN if it never enters.
+    """
+    d, ap, t0, dts = _segments(t, path, point)
+    dd = np.einsum("bsi,bsi->bs", d, d)
+    half_b = np.einsum("bsi,bsi->bs", ap, d)
+    c = np.einsum("bsi,bsi->bs", ap, ap) - radius**2
+    disc = half_b**2 - dd * c
+    # Smaller root (-b - sqrt(disc)) / dd written as c / (-b + sqrt(disc)), stable for b < 0.
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    entering = (c > 0) & (half_b < 0) & (disc >= 0)
+    s = np.where(entering, c / np.where(entering, sq - half_b, 1.0), np.inf)
+    s = np.where(c <= 0, 0.0, s)
+    hit = s <= 1.0
+    j = np.argmax(hit, axis=1)
+    b = np.arange(hit.shape[0])
+    return np.where(hit[b, j], t0[j] + np.where(hit[b, j], s[b, j], 0.0) * dts[j], np.nan)
