@@ -45,7 +45,8 @@ class VehicleParams(_Section):
     def _thrust(self) -> VehicleParams:
         if self.thrust_min_N >= self.thrust_max_N:
             raise ValueError(
-                f"thrust_min_N ({self.thrust_min_N}) must be below thrust_max_N ({self.thrust_max_N})"
+                f"thrust_min_N ({self.thrust_min_N}) must be below "
+                f"thrust_max_N ({self.thrust_max_N})"
             )
         if self.thrust_max_N <= self.mass_kg * GRAVITY:
             raise ValueError(

@@ -238,7 +238,7 @@ def hover_state(p: Sequence[float], yaw: float = 0.0) -> np.ndarray:
 
 
 def check_state(x: np.ndarray, name: str = "state") -> np.ndarray:
-    """Return ``x`` as float array (..., 13); raise ``ValueError`` naming the problem if not finite."""
+    """Return ``x`` as a float array (..., 13); raise ``ValueError`` if it is not finite."""
     x = np.asarray(x, dtype=float)
     if x.shape[-1] != NX:
         raise ValueError(f"{name} must have last dimension {NX}, got shape {x.shape}")
