@@ -37,3 +37,13 @@ planner:                        # time-optimal planner (CasADi + IPOPT)
   codegen: true                 # compile the NLP to C once (cached in ~/.cache/paperlib or $PAPERLIB_CACHE)
   codegen_flags: "-O1"          # C compiler flags for that code
   validate_tol_m: 0.02          # max position error when the solution is re-integrated finely
+
+dataset:                        # CPC dataset and state-control pairs (paper Sec. II-C, eqs. 6-7)
+  n_tasks: 200                  # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
+  min_leg_m: 1.0                # both legs at least this long (tasks are resampled until they are), m
+  shard_size: 20                # task indices per shard: one Dask task and one Parquet shard each
+  n_workers: 0                  # local Dask worker processes (1 thread each); 0 = one per CPU core
+  scheduler_address: ""         # existing Dask scheduler, e.g. "tcp://10.0.0.1:8786"; "" = local cluster
+  delay_s: 0.03                 # observation delay d of the pairs (whole multiple of sim.control_period_s), s
+  hover_tail_s: 0.3             # hover at wp2 appended after t_f to the pairs, s
+  val_fraction: 0.1             # share of trajectories (never pairs) held out for validation

@@ -11,13 +11,15 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
 
 from paperlib.quad import GRAVITY, Vehicle
 
-PosFloat = Annotated[float, Field(gt=0)]
-NonNegFloat = Annotated[float, Field(ge=0)]
-Vec3 = tuple[float, float, float]
+# Strict: a YAML ``true`` or ``"1"`` is not a number (ints are still accepted as floats).
+Float = Annotated[float, Strict()]
+PosFloat = Annotated[float, Field(gt=0), Strict()]
+NonNegFloat = Annotated[float, Field(ge=0), Strict()]
+Vec3 = tuple[Float, Float, Float]
 PosVec3 = tuple[PosFloat, PosFloat, PosFloat]
 NonNegVec3 = tuple[NonNegFloat, NonNegFloat, NonNegFloat]
 
@@ -88,7 +90,7 @@ class SimParams(_Section):
         for name in ("control_period_s", "delay_s"):
             val = getattr(self, name)
             n = val / self.dt_s
-            if abs(n - round(n)) > 1e-6:
+            if abs(n - round(n)) > 1e-6 or (name == "control_period_s" and round(n) < 1):
                 raise ValueError(f"{name} ({val}) must be a whole multiple of dt_s ({self.dt_s})")
         return self
 
@@ -118,6 +120,19 @@ class PlannerParams(_Section):
         return self
 
 
+class DatasetParams(_Section):
+    """CPC dataset generation and state-control pairs (paper Sec. II-C, eqs. 6-7)."""
+
+    n_tasks: Annotated[int, Field(ge=1)]  #: two-waypoint tasks to plan
+    min_leg_m: NonNegFloat  #: every leg (start-wp1, wp1-wp2) at least this long, m
+    shard_size: Annotated[int, Field(ge=1)]  #: task indices per shard (one Dask task each)
+    n_workers: Annotated[int, Field(ge=0)]  #: local worker processes; 0 = one per CPU core
+    scheduler_address: str  #: existing Dask scheduler ("tcp://host:port"); "" = local cluster
+    delay_s: NonNegFloat  #: observation delay d of the pairs, s (whole multiple of the period)
+    hover_tail_s: NonNegFloat  #: hover appended after t_f so the net learns to hold it, s
+    val_fraction: Annotated[float, Field(ge=0, lt=1)]  #: share of trajectories for validation
+
+
 class Params(_Section):
     """The whole ``params.yaml``."""
 
@@ -127,6 +142,17 @@ class Params(_Section):
     box: BoxParams
     sim: SimParams
     planner: PlannerParams
+    dataset: DatasetParams
+
+    @model_validator(mode="after")
+    def _pair_delay(self) -> Params:
+        n = self.dataset.delay_s / self.sim.control_period_s
+        if abs(n - round(n)) > 1e-6:
+            raise ValueError(
+                f"dataset.delay_s ({self.dataset.delay_s}) must be a whole multiple of "
+                f"sim.control_period_s ({self.sim.control_period_s})"
+            )
+        return self
 
 
 def _format(err: ValidationError) -> str:

@@ -125,8 +125,8 @@ def dynamics_components(x: Sequence[Any], u: Sequence[Any], veh: Vehicle) -> lis
 def f_numpy(x: np.ndarray, u: np.ndarray, veh: Vehicle) -> np.ndarray:
     """x_dot for a batch: ``x`` (..., 13), ``u`` (..., 4) -> (..., 13)."""
     comps = dynamics_components(np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), veh)
-    comps = [np.broadcast_to(c, np.broadcast_shapes(x.shape[:-1], u.shape[:-1])) for c in comps]
-    return np.stack(comps, axis=-1)
+    shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    return np.stack([np.broadcast_to(c, shape) for c in comps], axis=-1)
 
 
 def f_casadi(veh: Vehicle):

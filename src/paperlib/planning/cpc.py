@@ -84,6 +84,9 @@ class CPCPlanner:
             X[:, N], W[:, M - 1], dummy, self.d_tol, psi[M - 1] if heading else None
         )
         g, lb, ub = g + ge, lb + lbe, ub + ube
+        g.append(tN)  # total time; its upper bound is the t_max of each solve (last row)
+        lb.append([0.0])
+        ub.append([np.inf])
         z = ca.vertcat(ca.vec(X), ca.vec(U), tN, ca.vec(lam), ca.vec(mu), ca.vec(nu))
         nlp = {"x": z, "f": tN, "g": ca.vertcat(*g), "p": par}
         tag = f"cpc_{N}_{M}{'_h' if heading else ''}{'_e' if end_hover else ''}"
@@ -107,6 +110,7 @@ class CPCPlanner:
         warm_start: Trajectory | None = None,
         n_nodes: int | None = None,
         strict: bool = True,
+        t_max: float = np.inf,
     ) -> Trajectory:
         """Plan ``task``; from ``warm_start`` (e.g. the multi-phase result) or a straight line.
 
@@ -138,6 +142,7 @@ class CPCPlanner:
         )
         psi = task.headings if task.headings is not None else np.zeros(M)
         par = np.concatenate([task.start, [task.start_yaw], task.waypoints.ravel(), psi])
+        ubg = np.concatenate([ubg[:-1], [t_max]])
         z, stats = tr.solve(solver, x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
         stats.update(solver=self.name, setup_s=setup_s, nodes=[N], warm=warm_start is not None)
         nx = quad.NX * (N + 1)

@@ -78,6 +78,9 @@ class MultiPhasePlanner:
             X[:, N], W[:, M - 1], dummy, self.d_tol, psi[M - 1] if heading else None
         )
         g, lb, ub = g + ge, lb + lbe, ub + ube
+        g.append(ca.sum1(T))  # total time; its upper bound is the t_max of each solve (last row)
+        lb.append([0.0])
+        ub.append([np.inf])
         z = ca.vertcat(ca.vec(X), ca.vec(U), T)
         nlp = {"x": z, "f": ca.sum1(T), "g": ca.vertcat(*g), "p": par}
         tag = f"mp_{'_'.join(map(str, ns))}{'_h' if heading else ''}{'_e' if end_hover else ''}"
@@ -93,7 +96,11 @@ class MultiPhasePlanner:
 
     # ------------------------------------------------------------------ API
     def plan(
-        self, task: Task, nodes: tuple[int, ...] | None = None, strict: bool = True
+        self,
+        task: Task,
+        nodes: tuple[int, ...] | None = None,
+        strict: bool = True,
+        t_max: float = np.inf,
     ) -> Trajectory:
         """Plan ``task``; raise :class:`PlanningError` on failure (or return it, ``strict=False``).
 
@@ -101,6 +108,7 @@ class MultiPhasePlanner:
         ----------
         task : the flight.
         nodes : shooting intervals per leg; default from the leg lengths.
+        t_max : upper bound on the total time, s.
         """
         ns = nodes or tr.nodes_for_legs(task, self.pp)
         if len(ns) != task.n_waypoints:
@@ -120,6 +128,7 @@ class MultiPhasePlanner:
         z0 = np.concatenate([Xg.ravel("F"), Ug.ravel("F"), np.diff(bounds)])
         psi = task.headings if task.headings is not None else np.zeros(M)
         par = np.concatenate([task.start, [task.start_yaw], task.waypoints.ravel(), psi])
+        ubg = np.concatenate([ubg[:-1], [t_max]])
         z, stats = tr.solve(solver, x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
         stats.update(solver=self.name, setup_s=setup_s, nodes=list(ns))
         X = z[: quad.NX * (N + 1)].reshape(N + 1, quad.NX)

@@ -1,0 +1,127 @@
+"""Planner tests: dynamics consistency, agreement of formulations, headings, failures."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from paperlib import config, quad
+from paperlib.planning import PlanningError, Status, Task, TaskError, Trajectory, validate
+from paperlib.planning.cpc import CPCPlanner
+from paperlib.planning.multiphase import MultiPhasePlanner
+
+PARAMS = config.load("params.yaml")
+VEH = PARAMS.vehicle.to_vehicle()
+# Small, uncompiled NLPs keep the tests quick; the formulation is the one the pipeline uses.
+PP = PARAMS.planner.model_copy(update={"codegen": False, "nodes_min": 20, "nodes_max": 20})
+D_TOL = PARAMS.d_tol_m
+TASK = Task([0.0, 0.0, 1.0], [[1.5, 0.8, 1.4], [2.5, -0.5, 1.0]], name="small")
+
+
+@pytest.fixture(scope="module")
+def mp() -> MultiPhasePlanner:
+    return MultiPhasePlanner(VEH, PP, D_TOL)
+
+
+@pytest.fixture(scope="module")
+def fast(mp: MultiPhasePlanner) -> Trajectory:
+    return mp.plan(TASK)
+
+
+def test_reintegrated_plan_reaches_every_waypoint(fast: Trajectory) -> None:
+    # Open-loop re-integration with the simulator's dynamics, 16 RK4 steps per interval.
+    x = fast.x[0].copy()
+    path = [x[:3]]
+    for k, u in enumerate(fast.u):
+        h = (fast.t[k + 1] - fast.t[k]) / 16
+        for _ in range(16):
+            x = quad.rk4_numpy(x, u, h, VEH)
+            path.append(x[:3])
+    path = np.array(path)
+    assert np.linalg.norm(path - TASK.waypoints[0], axis=1).min() <= D_TOL + 0.01
+    assert np.linalg.norm(path[-1] - TASK.waypoints[1]) < 0.02
+    assert np.linalg.norm(x[quad.V]) < 0.05  # arrives (nearly) at rest
+    assert fast.status is Status.SUCCESS and validate(fast, VEH, D_TOL, 0.02) == []
+
+
+def test_plan_respects_bounds_and_is_time_optimal_shape(fast: Trajectory) -> None:
+    assert np.all(fast.u >= VEH.u_min - 1e-6) and np.all(fast.u <= VEH.u_max + 1e-6)
+    # A time-optimal flight saturates thrust for most of the time (bang-bang-like).
+    at_max = np.mean(fast.u[:, 0] > 0.97 * VEH.thrust_max_N)
+    assert at_max > 0.3
+    assert 0 < fast.wp_times[0] < fast.wp_times[1] == pytest.approx(fast.t_final)
+
+
+def test_fast_and_cpc_agree(mp: MultiPhasePlanner, fast: Trajectory) -> None:
+    cpc = CPCPlanner(VEH, PP, D_TOL)
+    warm = cpc.plan(TASK, warm_start=fast)
+    assert warm.t_final == pytest.approx(fast.t_final, rel=0.01)
+    cold = cpc.plan(TASK, strict=False)
+    if cold.ok:  # a cold CPC may stop at a local optimum, never below the optimum
+        assert cold.t_final >= fast.t_final * 0.99
+
+
+def test_vertical_climb_between_analytic_bounds() -> None:
+    # No drag: a hover-to-hover climb of h metres takes at least sqrt(2h(1/a_up + 1/g))
+    # (max upward acceleration, then free-fall deceleration) and at most the
+    # vertical bang-bang time sqrt(2h(1/a_up + 1/a_dn)) with the thrust bounds.
+    veh = dataclasses.replace(VEH, drag_per_s=(0.0, 0.0, 0.0))
+    h = 1.0
+    traj = MultiPhasePlanner(veh, PP, D_TOL).plan(Task([0, 0, 1.0], [[0, 0, 1.0 + h]]))
+    a_up = veh.thrust_max_N / veh.mass_kg - quad.GRAVITY
+    a_dn = quad.GRAVITY - veh.thrust_min_N / veh.mass_kg
+    lower = np.sqrt(2 * h * (1 / a_up + 1 / quad.GRAVITY))
+    upper = np.sqrt(2 * h * (1 / a_up + 1 / a_dn))
+    assert lower * 0.99 <= traj.t_final <= upper * 1.02
+
+
+def test_heading_option_meets_the_requested_heading(mp: MultiPhasePlanner) -> None:
+    task = dataclasses.replace(TASK, headings=np.deg2rad([-60.0, 0.0]))
+    traj = mp.plan(task)
+    k1 = int(np.argmin(np.abs(traj.t - traj.wp_times[0])))
+    yaw1 = quad.quat_yaw(traj.x[k1, quad.Q])
+    dp = np.linalg.norm(traj.x[k1, :3] - task.waypoints[0])
+    # paper eq. cpc:yaw: position and heading error share the tolerance d_tol^2
+    assert dp**2 + quad.wrap_angle(yaw1 - task.headings[0]) ** 2 <= D_TOL**2 + 1e-6
+    assert abs(np.rad2deg(quad.wrap_angle(quad.quat_yaw(traj.x[-1, quad.Q])))) < 0.1
+
+
+def test_infeasible_time_cap_fails_clearly(mp: MultiPhasePlanner) -> None:
+    far = Task([0, 0, 1.0], [[500.0, 0, 1.0], [1000.0, 0, 1.0]], name="far")
+    with pytest.raises(PlanningError, match=r"far.*IPOPT '.*' after \d+ iterations") as err:
+        mp.plan(far, t_max=0.5)
+    assert err.value.trajectory is not None and not err.value.trajectory.ok
+    assert mp.plan(far, t_max=0.5, strict=False).status is Status.SOLVER_FAILED
+
+
+def test_nan_and_out_of_box_waypoints_are_rejected() -> None:
+    with pytest.raises(TaskError, match="waypoint 2 is not finite"):
+        Task([0, 0, 1], [[1, 1, 1], [np.nan, 0, 1]])
+    task = Task([0, 0, 1], [[1, 1, 1], [9, 0, 1]])
+    with pytest.raises(TaskError, match=r"waypoint 2 .* outside the box"):
+        task.check_in_box(PARAMS.box.min_m, PARAMS.box.max_m)
+
+
+def test_validation_catches_a_tampered_trajectory(fast: Trajectory) -> None:
+    x = fast.x.copy()
+    x[len(x) // 2, 0] += 0.5  # a node that the dynamics cannot reach
+    bad = dataclasses.replace(fast, x=x)
+    assert any("re-integration" in p for p in validate(bad, VEH, D_TOL, 0.02))
+
+
+def test_save_load_and_resample(fast: Trajectory, tmp_path) -> None:
+    fast.save(tmp_path / "t.npz")
+    back = Trajectory.load(tmp_path / "t.npz")
+    np.testing.assert_array_equal(back.x, fast.x)
+    assert back.status is fast.status and back.task.name == fast.task.name
+    xs, _ = fast.at(fast.t[:-1], VEH)
+    np.testing.assert_allclose(xs, fast.x[:-1], atol=1e-12)  # samples agree at node times
+    ts, xr, ur = fast.resample(0.01, VEH)
+    assert np.allclose(np.diff(ts), 0.01) and xr.shape == (len(ts), 13) and ur.shape == (len(ts), 4)
+    # Mid-interval samples follow the dynamics from the preceding node to within RK4 error.
+    mid = (fast.t[:-1] + fast.t[1:]) / 2
+    x_mid, _ = fast.at(mid, VEH, substeps=1)
+    x_fine, _ = fast.at(mid, VEH, substeps=32)
+    assert np.abs(x_mid - x_fine)[:, :3].max() < 1e-5
