@@ -1,0 +1,1 @@
+"""Scenarios of the paper, metrics, tables and figures."""
