@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from paperlib.planning import PlanningError, Status, Task, TaskError, Trajectory
 from paperlib.planning.cpc import CPCPlanner
 from paperlib.planning.multiphase import MultiPhasePlanner
 
-PARAMS = config.load("params.yaml")
+PARAMS = config.load(Path(__file__).resolve().parents[1] / "params.yaml")
 VEH = PARAMS.vehicle.to_vehicle()
 # Small, uncompiled NLPs keep the tests quick; the formulation is the one the pipeline uses.
 PP = PARAMS.planner.model_copy(update={"codegen": False, "nodes_min": 20, "nodes_max": 20})

@@ -53,15 +53,15 @@ def network_input(
     x = quad.check_state(x, "x")
     thrust = np.asarray(thrust, dtype=float)
     if thrust.shape != x.shape[:-1]:
-        raise ValueError(f"thrust must have shape {x.shape[:-1]} (states' batch), got {thrust.shape}")
+        raise ValueError(
+            f"thrust must have shape {x.shape[:-1]} (states' batch), got {thrust.shape}"
+        )
     p = x[..., quad.P]
     rpy = quad.quat_to_euler(x[..., quad.Q])
     rpy[..., 2] = quad.wrap_angle(rpy[..., 2])
     wp1 = np.broadcast_to(np.asarray(wp1, dtype=float), p.shape)
     wp2 = np.broadcast_to(np.asarray(wp2, dtype=float), p.shape)
-    return np.concatenate(
-        [wp1 - p, wp2 - p, x[..., quad.V], rpy, thrust[..., None]], axis=-1
-    )
+    return np.concatenate([wp1 - p, wp2 - p, x[..., quad.V], rpy, thrust[..., None]], axis=-1)
 
 
 def network_target(x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
@@ -75,5 +75,7 @@ def network_target(x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
     x = quad.check_state(x, "x")
     thrust = np.asarray(thrust, dtype=float)
     if thrust.shape != x.shape[:-1]:
-        raise ValueError(f"thrust must have shape {x.shape[:-1]} (states' batch), got {thrust.shape}")
+        raise ValueError(
+            f"thrust must have shape {x.shape[:-1]} (states' batch), got {thrust.shape}"
+        )
     return np.concatenate([x[..., quad.W], thrust[..., None]], axis=-1)
