@@ -144,7 +144,7 @@ def main() -> None:
         "fast_success_rate": float(df.fast_ok.mean()),
         "fast_compile_total_s": compile_s,
         "fast_compiled_node_counts": int(df.fast_compiled.sum()),
-        "n_cpc": int(len(cold)),
+        "n_cpc": len(cold),
         "cpc_cold_median_s": float(cold.cpc_cold_wall_s.median()) if len(cold) else None,
         "cpc_cold_success_rate": float(cold.cpc_cold_ok.mean()) if len(cold) else None,
         "cpc_cold_gap_median": float(np.median(cold_gap)) if len(cold_gap) else None,

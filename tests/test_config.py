@@ -85,6 +85,12 @@ BAD = {
     "thrust range": (_set("vehicle", "thrust_min_N", 5.0), ["thrust_min_N (5.0)", "thrust_max_N"]),
     "cannot hover": (_set("vehicle", "mass_kg", 1.0), ["thrust_max_N (4.2)", "mass_kg (1.0)"]),
     "nodes order": (_set("planner", "nodes_min", 90), ["nodes_min (90)", "nodes_max (80)"]),
+    "pair delay not a multiple of the control period": (
+        _set("dataset", "delay_s", 0.025),
+        ["dataset.delay_s (0.025)", "sim.control_period_s (0.01)"],
+    ),
+    "validation share": (_set("dataset", "val_fraction", 1.0), ["dataset.val_fraction", "1.0"]),
+    "missing dataset key": (_drop("dataset", "shard_size"), ["dataset.shard_size", "missing"]),
 }
 
 

@@ -161,7 +161,9 @@ def _format(err: ValidationError) -> str:
         key = ".".join(str(p) for p in e["loc"]) or "<root>"
         val = e.get("input")
         msg = e["msg"].removeprefix("Value error, ")
-        if e["type"] == "missing":
+        if not e["loc"]:  # a cross-section check: its message names the keys itself
+            lines.append(msg)
+        elif e["type"] == "missing":
             lines.append(f"{key}: missing key")
         elif e["type"] == "extra_forbidden":
             lines.append(f"{key}: unknown key (value {val!r})")
