@@ -1,0 +1,1 @@
+"""Online controllers: the WN&CNet controller (and, later, tracking and transition)."""

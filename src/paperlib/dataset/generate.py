@@ -1,0 +1,251 @@
+"""Parallel generation of the CPC dataset on Dask (paper Sec. II-C).
+
+Task indices ``0 .. n_tasks-1`` are grouped into shards of ``dataset.shard_size``; each
+shard is one Dask task, run on a :class:`distributed.LocalCluster` (one single-threaded
+worker process per core by default) or on the existing cluster named by
+``dataset.scheduler_address``. Workers return the shard's tables; the client writes each
+shard atomically (:mod:`paperlib.dataset.store`) as it lands. A rerun skips every shard
+that is present and verifies (fingerprint, task set, SHA-256, Parquet, content), deletes
+and regenerates any other, so a run killed at any moment and rerun yields every task
+exactly once and the same dataset as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from distributed import Client, LocalCluster, as_completed
+from tqdm.auto import tqdm
+
+from paperlib.config import Params
+from paperlib.dataset import store
+from paperlib.dataset.tasks import sample_task
+from paperlib.planning.multiphase import MultiPhasePlanner
+
+_PLANNERS: dict[tuple[str, int], MultiPhasePlanner] = {}
+_SOURCES = ("quad.py", "planning/*.py", "dataset/tasks.py", "dataset/store.py")
+
+
+@dataclass(frozen=True)
+class GenerationResult:
+    """What a :func:`generate` call did.
+
+    Attributes
+    ----------
+    out_dir : dataset directory.
+    n_shards : shards in the dataset.
+    computed : shards computed by this call (the others were present and verified).
+    rejected : shards found on disk but invalid (deleted and regenerated), with the reason.
+    wall_s : wall time of this call, s.
+    n_workers : worker threads of the cluster used (one core each).
+    """
+
+    out_dir: Path
+    n_shards: int
+    computed: list[int] = field(default_factory=list)
+    rejected: dict[int, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+    n_workers: int = 0
+
+
+def shard_plan(n_tasks: int, shard_size: int) -> list[list[int]]:
+    """Task indices of each shard: ``[[0 .. s-1], [s .. 2s-1], ...]``."""
+    return [list(range(a, min(a + shard_size, n_tasks))) for a in range(0, n_tasks, shard_size)]
+
+
+def fingerprint(P: Params) -> str:
+    """Hash of everything a shard's content depends on (parameters and the planner's code).
+
+    ``n_tasks`` and the cluster settings are left out: raising ``n_tasks`` keeps every
+    finished shard, and the data do not depend on the workers.
+    """
+    keep = {
+        "seed": P.seed,
+        "d_tol_m": P.d_tol_m,
+        "vehicle": P.vehicle.model_dump(),
+        "box": P.box.model_dump(),
+        "planner": P.planner.model_dump(),
+        "min_leg_m": P.dataset.min_leg_m,
+        "shard_size": P.dataset.shard_size,
+    }
+    h = hashlib.sha256(json.dumps(keep, sort_keys=True).encode())
+    root = Path(__file__).resolve().parents[1]
+    for pattern in _SOURCES:
+        for f in sorted(root.glob(pattern)):
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _planner(P: Params) -> MultiPhasePlanner:
+    """This worker thread's planner for ``P`` (built once, then reused with its solvers)."""
+    key = (
+        json.dumps([P.vehicle.model_dump(), P.planner.model_dump(), P.d_tol_m]),
+        threading.get_ident(),  # a planner's solvers are not shared between threads
+    )
+    if key not in _PLANNERS:
+        _PLANNERS[key] = MultiPhasePlanner(P.vehicle.to_vehicle(), P.planner, P.d_tol_m)
+    return _PLANNERS[key]
+
+
+def solve_shard(P: Params, task_ids: list[int]) -> dict[str, pd.DataFrame]:
+    """Plan every task of a shard (runs on a worker); failures go to the ``failed`` table.
+
+    Returns
+    -------
+    ``{"nodes", "tasks", "failed"}`` tables (:mod:`paperlib.dataset.store` columns).
+    """
+    planner = _planner(P)
+    parts: dict[str, list[pd.DataFrame]] = {n: [] for n in store.TABLES}
+    for i in task_ids:
+        task = sample_task(P.seed, i, P.box, P.dataset.min_leg_m)
+        t0 = time.perf_counter()
+        try:
+            traj = planner.plan(task, strict=False)
+        except Exception as err:  # a solver crash is a failed task, not a failed dataset
+            wall = time.perf_counter() - t0
+            reason = f"{type(err).__name__}: {err}"
+            parts["failed"].append(store.failure_row(i, task, "error", "", -1, reason, wall, wall))
+            continue
+        wall = time.perf_counter() - t0
+        st = traj.stats
+        if traj.ok:
+            for n, df in store.trajectory_rows(i, traj, wall).items():
+                parts[n].append(df)
+        else:
+            reason = "; ".join(st.get("problems", [])) or traj.status.value
+            parts["failed"].append(
+                store.failure_row(
+                    i,
+                    task,
+                    traj.status.value,
+                    str(st.get("return_status", "")),
+                    int(st.get("iterations", -1)),
+                    reason,
+                    float(st.get("solve_s", wall)),
+                    wall,
+                )
+            )
+    empty = store.empty_tables()
+    return {n: pd.concat([empty[n], *parts[n]], ignore_index=True) for n in store.TABLES}
+
+
+@contextlib.contextmanager
+def open_client(P: Params) -> Iterator[Client]:
+    """A Dask client: on ``dataset.scheduler_address`` if set, else on a new LocalCluster.
+
+    The local cluster has ``dataset.n_workers`` processes (0 = one per CPU core), one
+    thread each (IPOPT/MUMPS is single-threaded; threads would only contend).
+    """
+    dp = P.dataset
+    if dp.scheduler_address:
+        with Client(dp.scheduler_address) as client:
+            yield client
+        return
+    n = dp.n_workers or os.cpu_count() or 1
+    with (
+        LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client
+
+
+def generate(
+    P: Params, out_dir: str | Path, client: Client | None = None, progress: bool = True
+) -> GenerationResult:
+    """Generate (or complete) the dataset of ``P.dataset.n_tasks`` tasks under ``out_dir``.
+
+    Parameters
+    ----------
+    P : all parameters (seed, box, vehicle, planner, dataset).
+    out_dir : dataset directory (created); shards that verify are kept.
+    client : Dask client to use; default :func:`open_client` for the run.
+    progress : show a tqdm bar over shards (rate and ETA).
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    (out / "shards").mkdir(parents=True, exist_ok=True)
+    fp = fingerprint(P)
+    plan = shard_plan(P.dataset.n_tasks, P.dataset.shard_size)
+    expected = {store.shard_dir(out, s).name for s in range(len(plan))}
+    for d in (out / "shards").iterdir():  # half-written shards and shards of a larger run
+        if d.name not in expected:
+            shutil.rmtree(d) if d.is_dir() else d.unlink()
+    rejected: dict[int, str] = {}
+    todo: list[int] = []
+    for s, ids in enumerate(plan):
+        if not store.shard_dir(out, s).exists():
+            todo.append(s)
+            continue
+        try:
+            store.read_shard(out, s, ids, fp)
+        except store.ShardError as err:
+            rejected[s] = str(err)
+            shutil.rmtree(store.shard_dir(out, s))
+            todo.append(s)
+    n_workers = 0
+    if todo:
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(open_client(P))
+            n_workers = sum(client.nthreads().values())
+            futures = {
+                client.submit(solve_shard, P, plan[s], key=f"cpc-shard-{fp}-{s}", pure=False): s
+                for s in todo
+            }
+            bar = tqdm(
+                total=len(plan),
+                initial=len(plan) - len(todo),
+                unit="shard",
+                desc="cpc dataset",
+                disable=not progress,
+                smoothing=0.1,
+            )
+            with bar:
+                for fut in as_completed(futures):
+                    s = futures[fut]
+                    store.write_shard(out, s, plan[s], fut.result(), fp)
+                    fut.release()
+                    bar.update(1)
+    _rebuild_index(out, P, plan, fp)
+    return GenerationResult(
+        out, len(plan), sorted(todo), rejected, time.perf_counter() - t0, n_workers
+    )
+
+
+def _rebuild_index(out: Path, P: Params, plan: list[list[int]], fp: str) -> None:
+    shards = []
+    for s, ids in enumerate(plan):
+        tables = store.read_shard(out, s, ids, fp)
+        shards.append(
+            {
+                "shard": s,
+                "tasks": ids,
+                "path": str(store.shard_dir(out, s).relative_to(out)),
+                "n_solved": len(tables["tasks"]),
+                "n_failed": len(tables["failed"]),
+                "n_nodes": len(tables["nodes"]),
+            }
+        )
+    index: dict[str, Any] = {
+        "fingerprint": fp,
+        "n_tasks": P.dataset.n_tasks,
+        "shard_size": P.dataset.shard_size,
+        "n_solved": sum(s["n_solved"] for s in shards),
+        "n_failed": sum(s["n_failed"] for s in shards),
+        "n_nodes": sum(s["n_nodes"] for s in shards),
+        "shards": shards,
+    }
+    store.write_index(out, index)

@@ -1,0 +1,164 @@
+"""State-control pairs with observation delay (paper eqs. 6-7).
+
+For a controller running at period ``dt`` with delay ``d`` (both in seconds, ``d`` a
+whole multiple of ``dt``), the pair at controller time ``t = j dt`` is::
+
+    network_input(x(t - d), T(t - d), wp1, wp2)  ->  network_target(x(t + dt), T(t + dt))
+
+States between nodes come from re-integrating the optimal inputs
+(:meth:`Trajectory.at`); before ``t = 0`` the vehicle hovers at the start (hover
+thrust); after ``t_f`` it hovers at wp2 (final position and attitude, zero velocity and
+rates, hover thrust) for ``hover_tail_s`` so the net learns to hold the hover. Pairs run
+for ``t = 0, dt, ...`` while ``t + dt <= t_f + hover_tail_s``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from paperlib import quad
+from paperlib.config import Params
+from paperlib.dataset import store
+from paperlib.dataset.tasks import split_tasks
+from paperlib.planning import Trajectory
+from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, network_input, network_target
+
+IN_COLS: tuple[str, ...] = tuple(f"in_{n}" for n in INPUT_NAMES)
+OUT_COLS: tuple[str, ...] = tuple(f"out_{n}" for n in OUTPUT_NAMES)
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Pairs of one trajectory.
+
+    Attributes
+    ----------
+    t : (S,) controller times, s.
+    inputs : (S, 13) network inputs (layout :data:`paperlib.policy.INPUT_NAMES`).
+    targets : (S, 4) network targets (layout :data:`paperlib.policy.OUTPUT_NAMES`).
+    """
+
+    t: np.ndarray
+    inputs: np.ndarray
+    targets: np.ndarray
+
+
+def delay_steps(delay_s: float, period_s: float) -> int:
+    """``d`` of the paper: the delay in control periods; raise if not a whole number."""
+    if period_s <= 0:
+        raise ValueError(f"control period must be positive, got {period_s} s")
+    n = delay_s / period_s
+    if delay_s < 0 or abs(n - round(n)) > 1e-6:
+        raise ValueError(
+            f"delay ({delay_s} s) must be a non-negative whole multiple of the control "
+            f"period ({period_s} s)"
+        )
+    return round(n)
+
+
+def states_at(
+    traj: Trajectory, times: np.ndarray, veh: quad.Vehicle
+) -> tuple[np.ndarray, np.ndarray]:
+    """States (S, 13) and thrust (S,) N at ``times`` (S,) s, padded with hover outside [0, t_f].
+
+    Before 0: hover at the start (``start_yaw``), thrust m g. In [0, t_f]: re-integrated
+    state and the piecewise-constant thrust. After t_f: the final node's position and
+    attitude with zero velocity and rates, thrust m g.
+    """
+    times = np.asarray(times, dtype=float)
+    x = np.empty((len(times), quad.NX))
+    thrust = np.full(len(times), veh.hover_thrust_N)
+    eps = 1e-9
+    before, after = times < -eps, times > traj.t_final + eps
+    inside = ~(before | after)
+    x[before] = quad.hover_state(traj.task.start, traj.task.start_yaw)
+    if np.any(inside):
+        xs, us = traj.at(np.clip(times[inside], 0.0, traj.t_final), veh)
+        x[inside], thrust[inside] = xs, us[:, 0]
+    tail = traj.x[-1].copy()
+    tail[quad.V], tail[quad.W] = 0.0, 0.0
+    x[after] = tail
+    return x, thrust
+
+
+def make_pairs(
+    traj: Trajectory, veh: quad.Vehicle, period_s: float, delay_s: float, hover_tail_s: float
+) -> Pairs:
+    """Pairs of one trajectory (paper eq. 7) at controller period ``period_s``.
+
+    Parameters
+    ----------
+    traj : a solved two-waypoint trajectory (waypoints [wp1, wp2]).
+    veh : the vehicle (for re-integration and the hover thrust).
+    period_s : control period dt, s.
+    delay_s : observation delay d, s; a whole multiple of ``period_s``.
+    hover_tail_s : hover appended after t_f, s.
+    """
+    d = delay_steps(delay_s, period_s)
+    n = int(np.floor((traj.t_final + hover_tail_s) / period_s + 1e-9))  # t + dt <= end
+    j = np.arange(n)
+    t = j * period_s
+    x_in, T_in = states_at(traj, (j - d) * period_s, veh)
+    x_out, T_out = states_at(traj, (j + 1) * period_s, veh)
+    wp1, wp2 = traj.task.waypoints[0], traj.task.waypoints[-1]
+    return Pairs(t, network_input(x_in, T_in, wp1, wp2), network_target(x_out, T_out))
+
+
+@dataclass(frozen=True)
+class PairsResult:
+    """Where the pairs went: ``train`` and ``val`` Parquet paths and their row counts."""
+
+    train: Path
+    val: Path
+    n_train: int
+    n_val: int
+    val_tasks: list[int]
+
+
+def pairs_frame(task: int, pairs: Pairs) -> pd.DataFrame:
+    """One trajectory's pairs as rows: ``task``, ``t_s``, :data:`IN_COLS`, :data:`OUT_COLS`."""
+    df = pd.DataFrame(np.hstack([pairs.inputs, pairs.targets]), columns=[*IN_COLS, *OUT_COLS])
+    df.insert(0, "t_s", pairs.t)
+    df.insert(0, "task", np.full(len(pairs.t), task, dtype=np.int64))
+    return df
+
+
+def build_pairs(P: Params, data_dir: str | Path) -> PairsResult:
+    """Pairs of every solved trajectory, split by task (never by pair), saved as Parquet.
+
+    Writes ``<data_dir>/pairs/train.parquet`` and ``val.parquet`` (float32 features,
+    written to a temporary file and renamed).
+    """
+    data_dir = Path(data_dir)
+    ds = store.read_dataset(data_dir)
+    veh = P.vehicle.to_vehicle()
+    is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
+    frames: dict[str, list[pd.DataFrame]] = {"train": [], "val": []}
+    for i, traj in store.trajectories(ds).items():
+        pairs = make_pairs(
+            traj, veh, P.sim.control_period_s, P.dataset.delay_s, P.dataset.hover_tail_s
+        )
+        frames["val" if is_val[i] else "train"].append(pairs_frame(i, pairs))
+    out = data_dir / "pairs"
+    out.mkdir(parents=True, exist_ok=True)
+    paths, counts = {}, {}
+    for name, parts in frames.items():
+        df = pd.concat(parts, ignore_index=True) if parts else pairs_frame(0, _no_pairs())
+        cols = [*IN_COLS, *OUT_COLS]
+        df[cols] = df[cols].astype(np.float32)
+        path = out / f"{name}.parquet"
+        tmp = path.with_suffix(f".{os.getpid()}.part")
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+        paths[name], counts[name] = path, len(df)
+    val_tasks = sorted(int(i) for i in ds.tasks["task"] if is_val[i])
+    return PairsResult(paths["train"], paths["val"], counts["train"], counts["val"], val_tasks)
+
+
+def _no_pairs() -> Pairs:
+    return Pairs(np.zeros(0), np.zeros((0, len(IN_COLS))), np.zeros((0, len(OUT_COLS))))

@@ -1,0 +1,333 @@
+"""CPC dataset: task sampling, Dask generation (local and external cluster), resume after
+kill -9, corruption detection, pairs (paper eqs. 6-7) and the train/validation split."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from distributed import Client, LocalCluster
+
+from paperlib import config, quad
+from paperlib.dataset import (
+    build_pairs,
+    fingerprint,
+    generate,
+    make_pairs,
+    read_dataset,
+    sample_task,
+    sample_tasks,
+    split_tasks,
+    trajectories,
+)
+from paperlib.dataset.pairs import delay_steps, states_at
+from paperlib.dataset.report import write_report
+from paperlib.dataset.store import ShardError, read_shard, shard_dir
+from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, network_input
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+TIMING = ["solve_s", "setup_s", "wall_s"]
+
+
+def small_raw() -> dict:
+    """The repo's params with a tiny, fast dataset: short legs, 10 nodes, no C code.
+
+    ``max_iter`` is low enough that some tasks fail, so the failed table is exercised.
+    """
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["box"] = {"min_m": [-1.0, -1.0, 0.4], "max_m": [1.0, 1.0, 2.0]}
+    raw["planner"] |= {"codegen": False, "nodes_min": 10, "nodes_max": 10}
+    raw["planner"] |= {"validate_tol_m": 0.1, "max_iter": 45}
+    raw["dataset"] |= {"n_tasks": 6, "shard_size": 2, "n_workers": 2, "min_leg_m": 0.5}
+    return raw
+
+
+@pytest.fixture(scope="module")
+def P() -> config.Params:
+    return config.parse(small_raw())
+
+
+@pytest.fixture(scope="module")
+def reference(P, tmp_path_factory) -> Path:
+    """Uninterrupted run on a LocalCluster that :func:`generate` starts itself."""
+    out = tmp_path_factory.mktemp("ref")
+    res = generate(P, out, progress=False)
+    assert res.computed == [0, 1, 2] and res.n_workers == 2
+    return out
+
+
+@pytest.fixture(scope="module")
+def client() -> Iterator[Client]:
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster,
+        Client(cluster) as c,
+    ):
+        yield c
+
+
+def content(out: Path) -> tuple[pd.DataFrame, ...]:
+    """Dataset tables without the timing columns (the only ones that may differ)."""
+    ds = read_dataset(out)
+    return ds.nodes, ds.tasks.drop(columns=TIMING), ds.failed.drop(columns=["solve_s", "wall_s"])
+
+
+def assert_same(a: Path, b: Path) -> None:
+    for x, y in zip(content(a), content(b), strict=True):
+        pd.testing.assert_frame_equal(x, y, check_exact=True)
+
+
+def mtimes(out: Path) -> dict[str, float]:
+    return {d.name: (d / "manifest.json").stat().st_mtime_ns for d in (out / "shards").iterdir()}
+
+
+# --------------------------------------------------------------------------- sampling
+def test_tasks_deterministic_per_index_and_order_free(P):
+    a = sample_tasks(P.seed, range(20), P.box, 1.0)
+    b = sample_tasks(P.seed, list(reversed(range(20))), P.box, 1.0)[::-1]
+    c = [sample_task(P.seed, i, P.box, 1.0) for i in (7, 3)]
+    for t, u in zip(a, b, strict=True):
+        np.testing.assert_array_equal(t.points, u.points)
+    np.testing.assert_array_equal(c[0].points, a[7].points)
+    np.testing.assert_array_equal(c[1].points, a[3].points)
+    assert not np.array_equal(a[0].points, sample_task(P.seed + 1, 0, P.box, 1.0).points)
+    assert not np.array_equal(a[0].points, sample_task(P.seed, 0, P.box, 1.0, stream=9).points)
+
+
+def test_tasks_in_box_with_long_legs():
+    box = config.load(ROOT / "params.yaml").box
+    for t in sample_tasks(3, range(200), box, 2.5):
+        t.check_in_box(box.min_m, box.max_m)
+        assert np.all(t.leg_lengths >= 2.5)
+        assert t.end_hover and t.start_yaw == 0.0 and t.waypoints.shape == (2, 3)
+
+
+def test_unreachable_min_leg_is_a_clear_error(P):
+    with pytest.raises(ValueError, match=r"min_leg_m \(50"):
+        sample_task(P.seed, 0, P.box, 50.0)
+
+
+def test_split_by_task():
+    mask = split_tasks(1, 100, 0.2)
+    assert mask.sum() == 20
+    np.testing.assert_array_equal(mask, split_tasks(1, 100, 0.2))
+    assert split_tasks(1, 6, 0.1).sum() == 1 and not split_tasks(1, 6, 0.0).any()
+
+
+# --------------------------------------------------------------------------- generation
+def test_reference_dataset_is_consistent(P, reference):
+    ds = read_dataset(reference)
+    solved, failed = set(ds.tasks["task"]), set(ds.failed["task"])
+    assert solved | failed == set(range(6)) and not solved & failed
+    assert solved and failed, "tiny profile should give both solved and failed tasks"
+    assert set(ds.nodes["task"]) == solved
+    assert (ds.failed["return_status"] == "Maximum_Iterations_Exceeded").all()
+    for i, traj in trajectories(ds).items():
+        task = sample_task(P.seed, i, P.box, P.dataset.min_leg_m)
+        np.testing.assert_array_equal(traj.task.points, task.points)
+        assert len(traj.t) == 21 and traj.x.shape == (21, 13) and traj.u.shape == (20, 4)
+        np.testing.assert_allclose(traj.x[-1, :3], task.waypoints[1], atol=1e-3)
+
+
+def test_external_cluster_gives_same_dataset(P, reference, tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    addr = f"tcp://127.0.0.1:{port}"
+    common = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [
+        subprocess.Popen(
+            [
+                BIN / "dask",
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            **common,
+        )
+    ]
+    try:
+        for _ in range(2):
+            cmd = [BIN / "dask", "worker", addr, "--nthreads", "1", "--no-dashboard"]
+            procs.append(subprocess.Popen(cmd, **common))
+        Pe = P.model_copy(
+            update={"dataset": P.dataset.model_copy(update={"scheduler_address": addr})}
+        )
+        with Client(addr, timeout=60) as c:
+            c.wait_for_workers(2, timeout=60)
+        res = generate(Pe, tmp_path, progress=False)  # connects by scheduler_address
+        assert res.computed == [0, 1, 2] and res.n_workers == 2
+        assert_same(reference, tmp_path)
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_resume_skips_finished_shards(P, reference, client, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    shutil.rmtree(shard_dir(out, 1))
+    before = mtimes(out)
+    res = generate(P, out, client=client, progress=False)
+    assert res.computed == [1] and not res.rejected
+    after = mtimes(out)
+    assert {k: after[k] for k in before} == before
+    assert_same(reference, out)
+    assert generate(P, out, client=client, progress=False).computed == []
+
+
+def test_corrupted_shard_is_detected_and_regenerated(P, reference, client, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    f = shard_dir(out, 0) / "nodes.parquet"
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    with pytest.raises(ShardError, match=r"nodes\.parquet is corrupted or truncated"):
+        read_shard(out, 0, [0, 1], fingerprint(P))
+    with pytest.raises(ShardError, match="corrupted"):
+        read_dataset(out)
+    res = generate(P, out, client=client, progress=False)
+    assert res.computed == [0] and "truncated" in res.rejected[0]
+    assert_same(reference, out)
+
+
+def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    P2 = P.model_copy(update={"d_tol_m": 0.25})
+    res = generate(P2, out, client=client, progress=False)
+    assert res.computed == [0, 1, 2] and all("fingerprint" in r for r in res.rejected.values())
+
+
+KILLED_CHILD = """
+import sys
+from paperlib import config
+from paperlib.dataset import generate
+generate(config.load(sys.argv[1]), sys.argv[2], progress=False)
+"""
+
+
+def test_kill_9_then_rerun_gives_every_task_once(P, reference, client, tmp_path):
+    raw = small_raw()
+    raw["dataset"] |= {"shard_size": 1, "n_workers": 1}
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "ds"
+    child = subprocess.Popen(
+        [sys.executable, "-c", KILLED_CHILD, str(params), str(out)],
+        start_new_session=True,  # its own process group: the kill takes its workers too
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 90
+        while not (out / "shards").exists() or not any((out / "shards").glob("shard-*")):
+            assert child.poll() is None, "generation ended before it could be killed"
+            assert time.monotonic() < deadline, "no shard landed in 90 s"
+            time.sleep(0.05)
+    finally:
+        os.killpg(child.pid, signal.SIGKILL)
+        child.wait()
+    assert not (out / "index.json").exists(), "killed before the end"
+    P1 = config.load(params)
+    done = mtimes(out)
+    res = generate(P1, out, client=client, progress=False)
+    assert done and not set(done) & {shard_dir(out, s).name for s in res.computed}
+    assert {k: mtimes(out)[k] for k in done} == done
+    assert len(res.computed) + len(done) == 6
+    assert_same(reference, out)  # shard size does not change the data
+
+
+# --------------------------------------------------------------------------- pairs
+def test_pairs_by_hand(P, reference):
+    ds = read_dataset(reference)
+    traj = next(iter(trajectories(ds).values()))
+    veh = P.vehicle.to_vehicle()
+    dt, d = P.sim.control_period_s, P.dataset.delay_s
+    pairs = make_pairs(traj, veh, dt, d, 0.3)
+    assert pairs.inputs.shape[1] == len(INPUT_NAMES) == 13
+    assert pairs.targets.shape[1] == len(OUTPUT_NAMES) == 4
+    assert len(pairs.t) == int(np.floor((traj.t_final + 0.3) / dt + 1e-9))
+    j = 20  # t = 0.2 s: input at 0.17 s, target at 0.21 s, both inside the flight
+    assert traj.t_final > 0.25
+    xs, us = traj.at(np.array([j * dt - d, (j + 1) * dt]), veh)
+    p, v, q = xs[0, :3], xs[0, 3:6], xs[0, 6:10]
+    w, y, z = q[0], q[2], q[3]
+    x_ = q[1]
+    roll = np.arctan2(2 * (w * x_ + y * z), 1 - 2 * (x_**2 + y**2))
+    pitch = np.arcsin(2 * (w * y - z * x_))
+    yaw = np.arctan2(2 * (w * z + x_ * y), 1 - 2 * (y**2 + z**2))
+    wp1, wp2 = traj.task.waypoints
+    expect_in = np.concatenate([wp1 - p, wp2 - p, v, [roll, pitch, yaw], [us[0, 0]]])
+    np.testing.assert_allclose(pairs.inputs[j], expect_in, atol=1e-12)
+    np.testing.assert_allclose(pairs.targets[j], [*xs[1, 10:13], us[1, 0]], atol=1e-12)
+    k = np.searchsorted(traj.t, (j + 1) * dt, side="right") - 1
+    assert us[1, 0] == traj.u[k, 0]
+    # Before t = 0 the input is the start hover with hover thrust.
+    hover = network_input(quad.hover_state(traj.task.start), np.array(veh.hover_thrust_N), wp1, wp2)
+    np.testing.assert_allclose(pairs.inputs[0], hover, atol=1e-12)
+    # The tail: hold the hover at wp2 with zero rates and hover thrust.
+    np.testing.assert_allclose(pairs.targets[-1], [0, 0, 0, veh.hover_thrust_N], atol=1e-12)
+    np.testing.assert_allclose(pairs.inputs[-1, 3:9], 0.0, atol=2e-3)
+
+
+def test_states_at_matches_nodes(P, reference):
+    traj = next(iter(trajectories(read_dataset(reference)).values()))
+    veh = P.vehicle.to_vehicle()
+    x, T = states_at(traj, traj.t[:-1], veh)
+    np.testing.assert_allclose(x, traj.x[:-1], atol=1e-12)
+    np.testing.assert_array_equal(T, traj.u[:, 0])
+
+
+def test_delay_must_be_whole_periods():
+    assert delay_steps(0.03, 0.01) == 3 and delay_steps(0.0, 0.01) == 0
+    with pytest.raises(ValueError, match=r"delay \(0.025 s\).*period \(0.01 s\)"):
+        delay_steps(0.025, 0.01)
+    raw = small_raw()
+    raw["dataset"]["delay_s"] = 0.025
+    with pytest.raises(config.ConfigError, match=r"dataset.delay_s \(0.025\).*control_period_s"):
+        config.parse(raw)
+
+
+def test_build_pairs_split_by_trajectory(P, reference, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    Pv = P.model_copy(update={"dataset": P.dataset.model_copy(update={"val_fraction": 0.4})})
+    res = build_pairs(Pv, out)
+    train, val = pd.read_parquet(res.train), pd.read_parquet(res.val)
+    solved = set(read_dataset(out).tasks["task"])
+    assert not set(train["task"]) & set(val["task"])
+    assert set(train["task"]) | set(val["task"]) == solved
+    assert set(val["task"]) == set(res.val_tasks) and res.val_tasks
+    assert len(train) == res.n_train and len(val) == res.n_val
+    veh = P.vehicle.to_vehicle()
+    n = sum(
+        len(make_pairs(t, veh, 0.01, 0.03, 0.3).t) for t in trajectories(read_dataset(out)).values()
+    )
+    assert res.n_train + res.n_val == n
+    m = write_report(out, tmp_path / "results", res)
+    assert m["n_tasks"] == 6 and m["n_pairs"] == n and m["n_solved"] + m["n_failed"] == 6
+    for f in (
+        "metrics/cpc_dataset.json",
+        "tables/cpc_dataset_solver.md",
+        "figures/cpc_dataset.png",
+    ):
+        assert (tmp_path / "results" / f).stat().st_size > 0

@@ -1,0 +1,133 @@
+"""Network, training, exports and the online controller."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from paperlib import config, quad
+from paperlib.control.wncnet import WNCNetController
+from paperlib.dataset.pairs import make_pairs
+from paperlib.planning import Task
+from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy import INPUT_NAMES, network_input
+from paperlib.policy.export import (
+    NumpyPolicy,
+    OnnxPolicy,
+    TorchPolicy,
+    export_onnx,
+    export_torchscript,
+)
+from paperlib.policy.network import NetConfig
+from paperlib.policy.train import TrainConfig, load_checkpoint, save_checkpoint, train
+
+P = config.load(Path(__file__).resolve().parents[1] / "params.yaml")
+VEH = P.vehicle.to_vehicle()
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    pp = P.planner.model_copy(update={"codegen": False, "nodes_min": 20, "nodes_max": 20})
+    mp = MultiPhasePlanner(VEH, pp, P.d_tol_m)
+    out = []
+    for i, (s, w1, w2) in enumerate(
+        [
+            ([0, 0, 1], [1.5, 0.8, 1.4], [2.5, -0.5, 1.0]),
+            ([0, 0, 1.2], [-1.2, 1.0, 1.0], [-2.0, -0.5, 1.5]),
+        ]
+    ):
+        tr = mp.plan(Task(s, [w1, w2], name=f"p{i}"))
+        out.append(make_pairs(tr, VEH, 0.01, 0.03, 0.2))
+    return out
+
+
+@pytest.fixture(scope="module")
+def trained(pairs):
+    xi = np.vstack([p.inputs for p in pairs[:1]])
+    yo = np.vstack([p.targets for p in pairs[:1]])
+    xv, yv = pairs[1].inputs, pairs[1].targets
+    cfg = TrainConfig(
+        epochs=100, batch_size=64, lr=3e-3, lr_patience=100, patience=100, seed=0, device="cpu"
+    )
+    return train(xi, yo, xv, yv, NetConfig(hidden=(32, 32)), cfg, progress=False), xi, yo
+
+
+def test_training_decreases_the_loss(trained) -> None:
+    res, _, _ = trained
+    h = res.history
+    assert h.train_loss.iloc[-1] < 0.3 * h.train_loss.iloc[0]
+    assert res.best_val_loss == pytest.approx(h.val_loss.min())
+
+
+def test_normalisation_is_inside_the_model(trained) -> None:
+    res, xi, yo = trained
+    np.testing.assert_allclose(res.model.in_mean.numpy(), xi.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(res.model.out_std.numpy(), yo.std(0), rtol=1e-5, atol=1e-6)
+
+
+def test_exports_and_runtimes_match_the_model(trained, tmp_path) -> None:
+    res, xi, _ = trained
+    with torch.no_grad():
+        ref = res.model(torch.as_tensor(xi[:50], dtype=torch.float32)).numpy()
+    export_torchscript(res.model, tmp_path / "m.pt")
+    export_onnx(res.model, tmp_path / "m.onnx")
+    save_checkpoint(tmp_path / "m.ckpt", res.model, {"delay_s": 0.03})
+    back, ck = load_checkpoint(tmp_path / "m.ckpt")
+    runtimes = {
+        "eager": TorchPolicy(res.model),
+        "torchscript": TorchPolicy.load_torchscript(tmp_path / "m.pt"),
+        "onnx": OnnxPolicy(tmp_path / "m.onnx"),
+        "numpy": NumpyPolicy(res.model),
+        "checkpoint": NumpyPolicy(back),
+    }
+    for name, rt in runtimes.items():
+        np.testing.assert_allclose(rt(xi[:50]), ref, rtol=1e-5, atol=1e-5, err_msg=name)
+        np.testing.assert_allclose(rt(xi[0]), ref[0], rtol=1e-5, atol=1e-5, err_msg=name)
+    assert ck["meta"]["delay_s"] == 0.03 and tuple(ck["inputs"]) == INPUT_NAMES
+
+
+def test_controller_input_is_the_dataset_layout(pairs) -> None:
+    # The controller must build exactly the pair inputs: record what it feeds the policy.
+    seen = []
+
+    def policy(x: np.ndarray) -> np.ndarray:
+        seen.append(x.copy())
+        return np.tile([0.0, 0.0, 0.0, VEH.hover_thrust_N], (len(x), 1))
+
+    wp1, wp2 = np.array([1.5, 0.8, 1.4]), np.array([2.5, -0.5, 1.0])
+    x = quad.hover_state([0.3, -0.2, 1.1], yaw=0.4)
+    x[quad.V] = [1.0, 2.0, -0.5]
+    ctrl = WNCNetController(policy, VEH, wp1, wp2)
+    ctrl(0.0, np.concatenate([x, [2.5]])[None])
+    np.testing.assert_allclose(seen[0][0], network_input(x, np.array(2.5), wp1, wp2))
+    assert seen[0][0][0] == pytest.approx(wp1[0] - 0.3) and seen[0][0][-1] == 2.5
+
+
+def test_nan_observation_gives_the_safe_command() -> None:
+    def policy(x: np.ndarray) -> np.ndarray:
+        return np.tile([5.0, -5.0, 1.0, 3.0], (len(x), 1))
+
+    ctrl = WNCNetController(policy, VEH, np.zeros(3), np.ones(3))
+    good = np.concatenate([quad.hover_state([0, 0, 1]), [1.9]])
+    nan = good.copy()
+    nan[4] = np.nan
+    far = good.copy()
+    far[0] = 1e4
+    cmd = ctrl(0.0, np.stack([good, nan, far]))
+    assert np.all(np.isfinite(cmd))
+    np.testing.assert_array_equal(ctrl.flags, [False, True, True])
+    np.testing.assert_allclose(cmd[1:], [[VEH.hover_thrust_N, 0, 0, 0]] * 2)
+    assert cmd[0, 0] == 3.0 and cmd[0, 1] == 5.0  # [omega, T] reordered to [T, omega]
+
+
+def test_controller_clips_to_vehicle_limits() -> None:
+    ctrl = WNCNetController(
+        lambda x: np.tile([99.0, -99.0, 99.0, 99.0], (len(x), 1)), VEH, np.zeros(3), np.ones(3)
+    )
+    cmd = ctrl(0.0, np.concatenate([quad.hover_state([0, 0, 1]), [1.9]])[None])
+    np.testing.assert_allclose(
+        cmd[0], [VEH.thrust_max_N, *np.multiply([1, -1, 1], VEH.omega_max_rad_s)]
+    )
