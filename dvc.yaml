@@ -32,3 +32,102 @@ stages:
     plots:
       - results/figures/cpc_dataset.png:
           cache: false
+  train:
+    cmd: >-
+      papermill notebooks/02_train.ipynb results/notebooks/02_train.ipynb -k python3
+      -p params_path params.yaml -p pairs_dir data/cpc_dataset/pairs -p model_dir models
+      -p results_dir results
+    deps:
+      - notebooks/02_train.ipynb
+      - data/cpc_dataset
+      - src/paperlib/policy
+      - src/paperlib/config.py
+    params:
+      - seed
+      - train
+      - dataset.delay_s
+      - sim.control_period_s
+    outs:
+      - models
+      - results/notebooks/02_train.ipynb:
+          cache: false
+      - results/tables/train_history.csv:
+          cache: false
+    metrics:
+      - results/metrics/train.json:
+          cache: false
+    plots:
+      - results/figures/train_loss.png:
+          cache: false
+  sim_compare:
+    cmd: >-
+      papermill notebooks/03_sim_compare.ipynb results/notebooks/03_sim_compare.ipynb -k python3
+      -p params_path params.yaml -p bench_dir data/sim_compare -p model_dir models
+      -p results_dir results
+    deps:
+      - notebooks/03_sim_compare.ipynb
+      - models
+      - src/paperlib/evaluation
+      - src/paperlib/dataset
+      - src/paperlib/planning
+      - src/paperlib/control
+      - src/paperlib/sim.py
+      - src/paperlib/quad.py
+      - src/paperlib/config.py
+    params:
+      - seed
+      - d_tol_m
+      - vehicle
+      - box
+      - planner
+      - sim
+      - dataset
+      - sim_compare
+    outs:
+      - data/sim_compare:
+          persist: true  # resume: planned shards that verify are kept
+      - results/notebooks/03_sim_compare.ipynb:
+          cache: false
+      - results/tables/sim_compare.md:
+          cache: false
+      - results/tables/sim_compare.csv:
+          cache: false
+      - results/tables/sim_compare_tasks.csv:
+          cache: false
+    metrics:
+      - results/metrics/sim_compare.json:
+          cache: false
+    plots:
+      - results/figures/sim_compare.png:
+          cache: false
+  delay_sweep:
+    cmd: >-
+      papermill notebooks/04_delay_sweep.ipynb results/notebooks/04_delay_sweep.ipynb -k python3
+      -p params_path params.yaml -p model_dir models -p results_dir results
+    deps:
+      - notebooks/04_delay_sweep.ipynb
+      - models
+      - src/paperlib/evaluation
+      - src/paperlib/planning
+      - src/paperlib/control
+      - src/paperlib/sim.py
+      - src/paperlib/quad.py
+    params:
+      - d_tol_m
+      - vehicle
+      - planner
+      - sim
+      - delay_sweep
+    outs:
+      - results/notebooks/04_delay_sweep.ipynb:
+          cache: false
+      - results/tables/delay_sweep.md:
+          cache: false
+      - results/tables/delay_sweep.csv:
+          cache: false
+    metrics:
+      - results/metrics/delay_sweep.json:
+          cache: false
+    plots:
+      - results/figures/delay_sweep.png:
+          cache: false

@@ -47,3 +47,26 @@ dataset:                        # CPC dataset and state-control pairs (paper Sec
   delay_s: 0.03                 # observation delay d of the pairs (whole multiple of sim.control_period_s), s
   hover_tail_s: 0.3             # hover at wp2 appended after t_f to the pairs, s
   val_fraction: 0.1             # share of trajectories (never pairs) held out for validation
+
+train:                          # WN&CNet (paper Sec. II-D; widths not given there, G&CNet-like)
+  hidden: [128, 128, 128]       # hidden layer widths
+  activation: softplus          # softplus | relu | tanh
+  epochs: 80                    # at most this many epochs
+  batch_size: 1024              # pairs per Adam step
+  lr: 0.002                     # initial Adam learning rate
+  lr_factor: 0.5                # LR multiplied by this on a validation plateau
+  lr_patience: 3                # epochs without improvement before the LR drops
+  patience: 10                  # early stop after this many epochs without improvement
+  weight_decay: 0.0             # Adam weight decay
+  device: auto                  # auto (CUDA when present) | cpu | cuda
+
+sim_compare:                    # held-out benchmark (paper Sec. III-B)
+  n_tasks: 1000                 # two-waypoint tasks, planned and flown
+  task_seed: 77                 # seed of these tasks (differs from the training seed)
+  t_max_s: 8.0                  # a flight not arrived by then has failed, s
+  success_wp1_radius_m: 0.3     # success: arrives at wp2 and passes wp1 within this distance, m
+  n_plot: 12                    # flights in the 3-D figure
+
+delay_sweep:                    # paper Fig. delay
+  delays_s: [0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08]  # simulated observation delays, s
+  t_max_s: 8.0                  # flight time limit, s

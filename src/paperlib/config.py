@@ -8,7 +8,7 @@ with :class:`ConfigError` naming the key and the offending value.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
@@ -133,6 +133,38 @@ class DatasetParams(_Section):
     val_fraction: Annotated[float, Field(ge=0, lt=1)]  #: share of trajectories for validation
 
 
+class TrainParams(_Section):
+    """WN&CNet architecture and training (paper Sec. II-D)."""
+
+    hidden: tuple[Annotated[int, Field(ge=1)], ...]  #: hidden layer widths
+    activation: Literal["softplus", "relu", "tanh"]
+    epochs: Annotated[int, Field(ge=1)]  #: at most this many passes over the pairs
+    batch_size: Annotated[int, Field(ge=1)]
+    lr: PosFloat  #: Adam learning rate at the start
+    lr_factor: Annotated[float, Field(gt=0, lt=1)]  #: LR factor on a validation plateau
+    lr_patience: Annotated[int, Field(ge=0)]  #: epochs without improvement before the LR drops
+    patience: Annotated[int, Field(ge=1)]  #: early stop after this many epochs without gain
+    weight_decay: NonNegFloat
+    device: Literal["auto", "cpu", "cuda"]  #: "auto": CUDA when present
+
+
+class SimCompareParams(_Section):
+    """1000 held-out two-waypoint tasks: planner vs closed-loop WN&CNet (paper Sec. III-B)."""
+
+    n_tasks: Annotated[int, Field(ge=1)]
+    task_seed: Annotated[int, Field(ge=0)]  #: seed of the held-out tasks (not the training seed)
+    t_max_s: PosFloat  #: a flight that has not arrived by then has failed
+    success_wp1_radius_m: PosFloat  #: success: arrived and passed wp1 within this distance
+    n_plot: Annotated[int, Field(ge=1)]  #: flights drawn in the 3-D figure
+
+
+class DelaySweepParams(_Section):
+    """One task flown with several simulated delays against the net's training delay."""
+
+    delays_s: tuple[NonNegFloat, ...]  #: simulated observation delays (multiples of sim.dt_s)
+    t_max_s: PosFloat
+
+
 class Params(_Section):
     """The whole ``params.yaml``."""
 
@@ -143,6 +175,9 @@ class Params(_Section):
     sim: SimParams
     planner: PlannerParams
     dataset: DatasetParams
+    train: TrainParams
+    sim_compare: SimCompareParams
+    delay_sweep: DelaySweepParams
 
     @model_validator(mode="after")
     def _pair_delay(self) -> Params:

@@ -35,3 +35,21 @@ PAPER_TASKS_MEAN_TF_S = 1.89
 def track7_task() -> Task:
     """The 7-waypoint flight: hover at the start, pass wp1..wp7, hover at the endpoint."""
     return Task(TRACK7_START, np.vstack([TRACK7_WAYPOINTS, TRACK7_END]), name="track7")
+
+
+#: Paper Sec. III-B real-world two-waypoint task (Fig. exp_single); used by the delay sweep.
+PAPER_SINGLE_START = np.array([-2.55, 1.0, 1.0])
+PAPER_SINGLE_WAYPOINTS = np.array([[0.0, 0.25, 1.4], [2.5, 1.1, 1.0]])
+
+#: Paper Sec. III-B simulation results over 1000 tasks.
+PAPER_SIM = {
+    "cpc_tf_mean_s": 1.89,
+    "net_tf_mean_s": 1.91,
+    "cpc_wp1_err_mean_m": 0.19,
+    "net_wp1_err_mean_m": 0.24,
+}
+
+
+def single_task() -> Task:
+    """The paper's two-waypoint flight: hover at the start, pass wp1, hover at wp2."""
+    return Task(PAPER_SINGLE_START, PAPER_SINGLE_WAYPOINTS, name="paper-single")

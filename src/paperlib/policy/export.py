@@ -61,20 +61,17 @@ class NumpyPolicy(_Runtime):
 
     def _act(self, h: np.ndarray) -> np.ndarray:
         if self.activation == "softplus":
-            # torch.nn.Softplus: log(1 + exp(h)), linear above 20
-            return np.where(h > 20.0, h, np.log1p(np.exp(np.minimum(h, 20.0))))
+            # log(1 + exp(h)), overflow-free; equals torch's Softplus (linear above 20) to 1e-8
+            return np.logaddexp(h, 0.0, out=h)
         if self.activation == "relu":
             return np.maximum(h, 0.0)
         return np.tanh(h)
 
     def _run(self, x: np.ndarray) -> np.ndarray:
         h = (x - self.in_mean) * self.in_scale
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = h @ w + b
-            if i < last:
-                h = self._act(h)
-        return h * self.out_std + self.out_mean
+        for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
+            h = self._act(h @ w + b)
+        return (h @ self.weights[-1] + self.biases[-1]) * self.out_std + self.out_mean
 
 
 class TorchPolicy(_Runtime):

@@ -1,0 +1,234 @@
+"""The ``sim_compare`` and ``delay_sweep`` stages (paper Sec. III-B, Fig. delay)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from paperlib.config import Params, SimParams
+from paperlib.dataset import generate, read_dataset, trajectories
+from paperlib.dataset.generate import GenerationResult
+from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
+from paperlib.evaluation.tracks import PAPER_SIM, single_task
+from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.export import NumpyPolicy
+from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.train import load_checkpoint
+
+
+def benchmark_params(P: Params) -> Params:
+    """``P`` with the held-out task seed and count of ``sim_compare`` (same generator)."""
+    ds = P.dataset.model_copy(update={"n_tasks": P.sim_compare.n_tasks})
+    return P.model_copy(update={"seed": P.sim_compare.task_seed, "dataset": ds})
+
+
+def plan_benchmark(P: Params, bench_dir: str | Path, progress: bool = True) -> GenerationResult:
+    """Plan the held-out tasks with the dataset generator (Dask, shards, resume)."""
+    return generate(benchmark_params(P), bench_dir, progress=progress)
+
+
+def load_policy(model_dir: str | Path) -> tuple[NumpyPolicy, dict[str, Any]]:
+    model, ck = load_checkpoint(Path(model_dir) / CHECKPOINT)
+    return NumpyPolicy(model), ck
+
+
+def sim_with_delay(sp: SimParams, delay_s: float) -> SimParams:
+    """``sp`` with another observation delay, validated (a multiple of the step)."""
+    return SimParams.model_validate({**sp.model_dump(), "delay_s": delay_s})
+
+
+def run_sim_compare(
+    P: Params, bench_dir: str | Path, model_dir: str | Path, results_dir: str | Path
+) -> dict[str, Any]:
+    """Fly every planned held-out task with the net in one batch; compare with the plans."""
+    veh = P.vehicle.to_vehicle()
+    trajs = trajectories(read_dataset(bench_dir))
+    ids = sorted(trajs)
+    policy, ck = load_policy(model_dir)
+    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    starts = np.stack([trajs[i].task.start for i in ids])
+    wp1 = np.stack([trajs[i].task.waypoints[0] for i in ids])
+    wp2 = np.stack([trajs[i].task.waypoints[1] for i in ids])
+    t0 = time.perf_counter()
+    res, net, _ = fly_two_waypoint(policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s)
+    rollout_s = time.perf_counter() - t0
+    cpc = [planned_metrics(trajs[i], veh, sp.arrival_radius_m) for i in ids]
+    cpc_tf = np.array([m.tf_s[0] for m in cpc])
+    cpc_err = np.array([m.wp1_err_m[0] for m in cpc])
+    ok = net.success(P.sim_compare.success_wp1_radius_m)
+    arrived = np.isfinite(net.tf_s)
+    ratio = net.tf_s / cpc_tf
+    df = pd.DataFrame(
+        {
+            "task": ids,
+            "cpc_tf_s": cpc_tf,
+            "net_tf_s": net.tf_s,
+            "tf_ratio": ratio,
+            "cpc_wp1_err_m": cpc_err,
+            "net_wp1_err_m": net.wp1_err_m,
+            "net_vmax_m_s": net.vmax_m_s,
+            "success": ok,
+        }
+    )
+    m = {
+        "n_tasks": len(ids),
+        "n_planned_failed": P.sim_compare.n_tasks - len(ids),
+        "cpc_tf_mean_s": float(cpc_tf[arrived].mean()) if arrived.any() else None,
+        "cpc_tf_mean_all_s": float(cpc_tf.mean()),
+        "cpc_tN_mean_s": float(np.mean([trajs[i].t_final for i in ids])),
+        "net_tf_mean_s": float(net.tf_s[arrived].mean()) if arrived.any() else None,
+        "tf_ratio": float(net.tf_s[arrived].mean() / cpc_tf[arrived].mean())
+        if arrived.any()
+        else None,
+        "tf_ratio_median": float(np.nanmedian(ratio)),
+        "tf_ratio_p90": float(np.nanpercentile(ratio, 90)),
+        "cpc_wp1_err_mean_m": float(cpc_err.mean()),
+        "net_wp1_err_mean_m": float(net.wp1_err_m.mean()),
+        "net_wp1_err_p90_m": float(np.percentile(net.wp1_err_m, 90)),
+        "arrival_rate": float(arrived.mean()),
+        "success_rate": float(ok.mean()),
+        "success_wp1_radius_m": P.sim_compare.success_wp1_radius_m,
+        "arrival_radius_m": sp.arrival_radius_m,
+        "delay_s": sp.delay_s,
+        "rollout_wall_s": rollout_s,
+        "rollout_flights": len(ids),
+    }
+    res_dir = Path(results_dir)
+    for sub in ("metrics", "tables", "figures"):
+        (res_dir / sub).mkdir(parents=True, exist_ok=True)
+    (res_dir / "metrics" / "sim_compare.json").write_text(json.dumps(m, indent=2) + "\n")
+    df.to_csv(res_dir / "tables" / "sim_compare_tasks.csv", index=False)
+    table = pd.DataFrame(
+        [
+            ["mean t_f, planner (CPC optimum) [s]", PAPER_SIM["cpc_tf_mean_s"], m["cpc_tf_mean_s"]],
+            ["mean t_f, WN&CNet [s]", PAPER_SIM["net_tf_mean_s"], m["net_tf_mean_s"]],
+            ["t_f ratio net / planner", 1.91 / 1.89, m["tf_ratio"]],
+            [
+                "mean wp1 error, planner [m]",
+                PAPER_SIM["cpc_wp1_err_mean_m"],
+                m["cpc_wp1_err_mean_m"],
+            ],
+            [
+                "mean wp1 error, WN&CNet [m]",
+                PAPER_SIM["net_wp1_err_mean_m"],
+                m["net_wp1_err_mean_m"],
+            ],
+            [
+                f"success (arrive, wp1 within {m['success_wp1_radius_m']} m)",
+                None,
+                m["success_rate"],
+            ],
+        ],
+        columns=["metric", "paper", "ours"],
+    )
+    table.to_csv(res_dir / "tables" / "sim_compare.csv", index=False)
+    (res_dir / "tables" / "sim_compare.md").write_text(
+        table.to_markdown(index=False, floatfmt=".3f") + "\n"
+    )
+    _figure(res, trajs, ids, veh, P.sim_compare.n_plot, ratio).savefig(
+        res_dir / "figures" / "sim_compare.png", dpi=120
+    )
+    plt.close("all")
+    return m
+
+
+def _figure(res, trajs, ids, veh, n_plot, ratio):
+    fig = plt.figure(figsize=(10, 4.5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for b in range(min(n_plot, len(ids))):
+        tr = trajs[ids[b]]
+        _, xs, _ = tr.resample(0.01, veh)
+        line = ax.plot(*res.x[b, :, :3].T, lw=1.2)[0]
+        ax.plot(*xs[:, :3].T, ls="--", lw=1, color=line.get_color())
+        ax.scatter(*tr.task.waypoints.T, color=line.get_color(), s=12)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("WN&CNet (solid) vs planner (dashed)")
+    ax2 = fig.add_subplot(1, 2, 2)
+    r = ratio[np.isfinite(ratio)]
+    ax2.hist(r, bins=40, color="tab:blue")
+    ax2.axvline(1.0, color="k", lw=1)
+    ax2.set_xlabel("t_f net / t_f planner")
+    ax2.set_ylabel("tasks")
+    fig.tight_layout()
+    return fig
+
+
+def run_delay_sweep(P: Params, model_dir: str | Path, results_dir: str | Path) -> dict[str, Any]:
+    """Fly the paper's two-waypoint task with each delay of ``delay_sweep.delays_s``."""
+    veh = P.vehicle.to_vehicle()
+    task = single_task()
+    traj = MultiPhasePlanner(veh, P.planner, P.d_tol_m).plan(task)
+    cpc = planned_metrics(traj, veh, P.sim.arrival_radius_m)
+    policy, ck = load_policy(model_dir)
+    rows, flights = [], []
+    for d in P.delay_sweep.delays_s:
+        sp = sim_with_delay(P.sim, d)
+        res, fm, _ = fly_two_waypoint(
+            policy, task.start, task.waypoints[0], task.waypoints[1], veh, sp, P.delay_sweep.t_max_s
+        )
+        rows.append({"delay_s": d, "net_tf_s": fm.tf_s[0], "net_wp1_err_m": fm.wp1_err_m[0]})
+        flights.append(res)
+    df = pd.DataFrame(rows)
+    df["cpc_tf_s"] = cpc.tf_s[0]
+    df["tf_ratio"] = df.net_tf_s / cpc.tf_s[0]
+    gap = np.abs(df.tf_ratio - 1).fillna(np.inf)
+    m = {
+        "trained_delay_s": ck["meta"]["delay_s"],
+        "delays_s": df.delay_s.tolist(),
+        "net_tf_s": [None if not np.isfinite(v) else float(v) for v in df.net_tf_s],
+        "net_wp1_err_m": df.net_wp1_err_m.astype(float).tolist(),
+        "cpc_tf_s": float(cpc.tf_s[0]),
+        "cpc_wp1_err_m": float(cpc.wp1_err_m[0]),
+        "closest_tf_delay_s": float(df.delay_s[int(np.argmin(gap))]),
+    }
+    res_dir = Path(results_dir)
+    for sub in ("metrics", "tables", "figures"):
+        (res_dir / sub).mkdir(parents=True, exist_ok=True)
+    (res_dir / "metrics" / "delay_sweep.json").write_text(json.dumps(m, indent=2) + "\n")
+    df.to_csv(res_dir / "tables" / "delay_sweep.csv", index=False)
+    (res_dir / "tables" / "delay_sweep.md").write_text(
+        df.to_markdown(index=False, floatfmt=".3f") + "\n"
+    )
+    fig, axs = plt.subplots(1, 3, figsize=(12, 3.6))
+    ts, xs, _ = traj.resample(0.01, veh)
+    for i in range(3):
+        axs[0].plot(ts, xs[:, i], "k--", lw=1.2, label="planner" if i == 0 else None)
+    cmap = plt.get_cmap("viridis")
+    for j, (d, res) in enumerate(zip(P.delay_sweep.delays_s, flights, strict=True)):
+        c = cmap(j / max(len(flights) - 1, 1))
+        for i in range(3):
+            axs[0].plot(
+                res.t,
+                res.x[0, :, i],
+                color=c,
+                lw=0.9,
+                label=f"{d * 1e3:.0f} ms" if i == 0 else None,
+            )
+    axs[0].set_xlabel("t [s]")
+    axs[0].set_ylabel("x, y, z [m]")
+    axs[0].legend(fontsize=7, ncol=2)
+    axs[1].plot(df.delay_s * 1e3, df.net_tf_s, "o-", label="WN&CNet")
+    axs[1].axhline(cpc.tf_s[0], color="k", ls="--", label="planner")
+    axs[1].axvline(m["trained_delay_s"] * 1e3, color="0.6", ls=":", label="trained delay")
+    axs[1].set_xlabel("simulated delay [ms]")
+    axs[1].set_ylabel("t_f [s]")
+    axs[1].legend(fontsize=8)
+    axs[2].plot(df.delay_s * 1e3, df.net_wp1_err_m, "o-")
+    axs[2].axhline(P.d_tol_m, color="k", ls="--", lw=1)
+    axs[2].set_xlabel("simulated delay [ms]")
+    axs[2].set_ylabel("wp1 error [m]")
+    fig.tight_layout()
+    fig.savefig(res_dir / "figures" / "delay_sweep.png", dpi=120)
+    plt.close(fig)
+    return m

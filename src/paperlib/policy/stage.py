@@ -1,0 +1,124 @@
+"""The ``train`` stage: fit the WN&CNet on the dataset's pairs, export it, report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from paperlib.config import Params
+from paperlib.dataset.pairs import IN_COLS, OUT_COLS
+from paperlib.policy.export import (
+    NumpyPolicy,
+    OnnxPolicy,
+    TorchPolicy,
+    export_onnx,
+    export_torchscript,
+)
+from paperlib.policy.network import NetConfig
+from paperlib.policy.train import TrainConfig, TrainResult, save_checkpoint, train
+
+#: File names inside the model directory.
+CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
+
+
+def load_pairs(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs (n, 13) and targets (n, 4) from a pairs Parquet file of the dataset stage."""
+    df = pd.read_parquet(path, columns=[*IN_COLS, *OUT_COLS])
+    return df[list(IN_COLS)].to_numpy(np.float32), df[list(OUT_COLS)].to_numpy(np.float32)
+
+
+def configs(P: Params) -> tuple[NetConfig, TrainConfig]:
+    t = P.train
+    net = NetConfig(hidden=tuple(t.hidden), activation=t.activation)
+    cfg = TrainConfig(
+        epochs=t.epochs,
+        batch_size=t.batch_size,
+        lr=t.lr,
+        lr_factor=t.lr_factor,
+        lr_patience=t.lr_patience,
+        patience=t.patience,
+        weight_decay=t.weight_decay,
+        device=t.device,
+        seed=P.seed,
+    )
+    return net, cfg
+
+
+def run_train(
+    P: Params,
+    pairs_dir: str | Path,
+    model_dir: str | Path,
+    results_dir: str | Path,
+    progress: bool = True,
+) -> tuple[TrainResult, dict[str, Any]]:
+    """Train, export (checkpoint, TorchScript, ONNX), check the exports, write metrics/figure.
+
+    Writes ``model_dir/{wncnet.ckpt, wncnet.pt, wncnet.onnx}``,
+    ``results_dir/metrics/train.json``, ``results_dir/tables/train_history.csv`` and
+    ``results_dir/figures/train_loss.png``.
+    """
+    pairs_dir, model_dir, res = Path(pairs_dir), Path(model_dir), Path(results_dir)
+    xi, yo = load_pairs(pairs_dir / "train.parquet")
+    xv, yv = load_pairs(pairs_dir / "val.parquet")
+    net, cfg = configs(P)
+    result = train(xi, yo, xv, yv, net, cfg, progress=progress)
+    model_dir.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "delay_s": P.dataset.delay_s,
+        "control_period_s": P.sim.control_period_s,
+        "train": P.train.model_dump(),
+        "n_train_pairs": len(xi),
+        "n_val_pairs": len(xv),
+    }
+    save_checkpoint(model_dir / CHECKPOINT, result.model, meta)
+    export_torchscript(result.model, model_dir / TORCHSCRIPT)
+    export_onnx(result.model, model_dir / ONNX)
+    # Exports must reproduce the trained model (1e-5).
+    ref = TorchPolicy(result.model)(xv[:2000])
+    dev = {
+        name: float(np.max(np.abs(rt(xv[:2000]) - ref)))
+        for name, rt in {
+            "torchscript": TorchPolicy.load_torchscript(model_dir / TORCHSCRIPT),
+            "onnx": OnnxPolicy(model_dir / ONNX),
+            "numpy": NumpyPolicy(result.model),
+        }.items()
+    }
+    pred = ref
+    rmse = np.sqrt(np.mean((pred - yv[:2000]) ** 2, axis=0))
+    h = result.history
+    metrics = {
+        "n_train_pairs": len(xi),
+        "n_val_pairs": len(xv),
+        "epochs_run": len(h),
+        "best_epoch": result.best_epoch,
+        "train_loss_final": float(h.train_loss.iloc[-1]),
+        "val_loss_best": result.best_val_loss,
+        "val_rmse_omega_rad_s": float(np.sqrt(np.mean(rmse[:3] ** 2))),
+        "val_rmse_thrust_N": float(rmse[3]),
+        "train_wall_s": float(h.wall_s.iloc[-1]),
+        "device": result.device,
+        **{f"export_max_abs_err_{k}": v for k, v in dev.items()},
+    }
+    for sub in ("metrics", "tables", "figures"):
+        (res / sub).mkdir(parents=True, exist_ok=True)
+    (res / "metrics" / "train.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    h.to_csv(res / "tables" / "train_history.csv", index=False)
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.semilogy(h.epoch, h.train_loss, label="train")
+    ax.semilogy(h.epoch, h.val_loss, label="validation")
+    ax.axvline(result.best_epoch, color="0.6", ls=":", lw=1)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (normalised)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(res / "figures" / "train_loss.png", dpi=120)
+    plt.close(fig)
+    return result, metrics

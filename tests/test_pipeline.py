@@ -1,0 +1,115 @@
+"""The pipeline's notebooks, executed by papermill on a tiny profile (what `dvc repro` runs)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import nbformat
+import papermill
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+
+TINY = {
+    "box": {"min_m": [-1.5, -1.5, 0.5], "max_m": [1.5, 1.5, 1.8]},
+    "planner": {"codegen": False, "nodes_min": 20, "nodes_max": 20},
+    "dataset": {"n_tasks": 6, "shard_size": 3, "n_workers": 2, "min_leg_m": 0.8},
+    "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256},
+    "sim_compare": {"n_tasks": 3, "t_max_s": 4.0, "n_plot": 2},
+    "delay_sweep": {"delays_s": [0.0, 0.03], "t_max_s": 4.0},
+}
+
+
+def test_notebooks_are_thin() -> None:
+    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04"]
+    for path in NOTEBOOKS:
+        nb = nbformat.read(path, as_version=4)
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert "parameters" in code[0].metadata.get("tags", []), path.name
+        for c in code:
+            assert "def " not in c.source and "class " not in c.source, path.name
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("pipeline")
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    for section, values in TINY.items():
+        params[section].update(values)
+    (tmp / "params.yaml").write_text(yaml.safe_dump(params))
+    args = {
+        "params_path": str(tmp / "params.yaml"),
+        "data_dir": str(tmp / "data" / "cpc_dataset"),
+        "pairs_dir": str(tmp / "data" / "cpc_dataset" / "pairs"),
+        "bench_dir": str(tmp / "data" / "sim_compare"),
+        "model_dir": str(tmp / "models"),
+        "results_dir": str(tmp / "results"),
+    }
+    for nb in NOTEBOOKS:
+        declared = nbformat.read(nb, as_version=4).cells[1].source
+        papermill.execute_notebook(
+            str(nb),
+            str(tmp / nb.name),
+            parameters={k: v for k, v in args.items() if k in declared},
+            kernel_name="python3",
+            cwd=str(tmp),
+            progress_bar=False,
+        )
+    return tmp
+
+
+@pytest.mark.parametrize(
+    ("stage", "keys"),
+    [
+        (
+            "cpc_dataset",
+            [
+                "n_tasks",
+                "n_solved",
+                "n_failed",
+                "solve_s_median",
+                "solve_s_p90",
+                "trajectories_per_core_hour",
+                "n_pairs",
+            ],
+        ),
+        ("train", ["n_train_pairs", "val_loss_best", "export_max_abs_err_onnx"]),
+        (
+            "sim_compare",
+            [
+                "n_tasks",
+                "cpc_tf_mean_s",
+                "net_tf_mean_s",
+                "tf_ratio",
+                "cpc_wp1_err_mean_m",
+                "net_wp1_err_mean_m",
+                "success_rate",
+                "rollout_wall_s",
+            ],
+        ),
+        ("delay_sweep", ["delays_s", "net_tf_s", "cpc_tf_s", "trained_delay_s"]),
+    ],
+)
+def test_stage_outputs(tiny_run: Path, stage: str, keys: list[str]) -> None:
+    m = json.loads((tiny_run / "results" / "metrics" / f"{stage}.json").read_text())
+    assert set(keys) <= set(m), set(keys) - set(m)
+    assert (tiny_run / "results" / "figures").glob("*.png")
+
+
+def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
+    res = tiny_run / "results"
+    ds = json.loads((res / "metrics" / "cpc_dataset.json").read_text())
+    assert ds["n_solved"] + ds["n_failed"] == ds["n_tasks"] == 6
+    tr = json.loads((res / "metrics" / "train.json").read_text())
+    assert tr["n_train_pairs"] + tr["n_val_pairs"] == ds["n_pairs"]
+    assert max(v for k, v in tr.items() if k.startswith("export_max_abs_err")) < 1e-5
+    for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):
+        assert (tiny_run / "models" / f).stat().st_size > 0
+    sc = json.loads((res / "metrics" / "sim_compare.json").read_text())
+    assert sc["n_tasks"] <= 3 and 0 <= sc["success_rate"] <= 1
+    for fig in ("cpc_dataset", "train_loss", "sim_compare", "delay_sweep"):
+        assert (res / "figures" / f"{fig}.png").stat().st_size > 1000
+    assert "| metric" in (res / "tables" / "sim_compare.md").read_text()
