@@ -70,3 +70,26 @@ sim_compare:                    # held-out benchmark (paper Sec. III-B)
 delay_sweep:                    # paper Fig. delay
   delays_s: [0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08]  # simulated observation delays, s
   t_max_s: 8.0                  # flight time limit, s
+
+minco:                          # time-optimal MINCO through fixed waypoints (paper Sec. II-E; Wang et al. 2022)
+  rho: 500.0                    # time weight rho in rho*T + jerk energy + penalties, 1/s
+  v_max_m_s: 6.0                # speed bound |v| (paper's flights reach 5-6 m/s), m/s
+  tilt_max_rad: 1.2             # tilt bound (about 69 deg), rad
+  tilt_rate_max_rad_s: 8.0      # bound on sqrt(omega_x^2 + omega_y^2) (vehicle allows 10), rad/s
+  thrust_margin_N: 0.2          # thrust kept in [thrust_min + margin, thrust_max - margin], N
+  w_speed: 1000.0               # weight of the cubic speed violation (0 disables)
+  w_thrust: 10000.0             # weight of the cubic thrust violation (0 disables)
+  w_tilt: 10000.0               # weight of the cubic tilt violation (0 disables)
+  w_rate: 100.0                 # weight of the cubic tilt-rate violation (0 disables)
+  samples_per_piece: 16         # trapezoid intervals per piece for the penalties
+  init_speed_m_s: 3.0           # initial durations = piece length / this, m/s
+  max_iter: 200                 # L-BFGS-B iteration cap
+  gtol: 1.0e-6                  # L-BFGS-B projected-gradient tolerance
+  ftol: 1.0e-10                 # L-BFGS-B relative cost-decrease tolerance
+
+tracking:                       # flatness-based tracking controller (Faessler et al. 2017; paper Sec. III-A)
+  kp_per_s2: [8.0, 8.0, 10.0]   # position gain (x, y, z), 1/s^2
+  kv_per_s: [4.0, 4.0, 5.0]     # velocity gain (x, y, z), 1/s
+  k_att_per_s: [8.0, 8.0, 4.0]  # attitude error -> body-rate gain (x, y, z), 1/s
+  predict_delay: true           # predict the delayed observation forward with the past commands
+  delay_s: 0.03                 # delay the predictor compensates (= sim.delay_s), s

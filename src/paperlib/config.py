@@ -165,6 +165,35 @@ class DelaySweepParams(_Section):
     t_max_s: PosFloat
 
 
+class MincoParams(_Section):
+    """Time-optimal MINCO through fixed waypoints (Wang et al. 2022; paper Sec. II-E)."""
+
+    rho: PosFloat  #: time weight rho of the cost rho*T + energy + penalties, 1/s
+    v_max_m_s: PosFloat  #: speed bound |v| <= v_max, m/s
+    tilt_max_rad: Annotated[float, Field(gt=0, lt=3.1416)]  #: tilt bound, rad
+    tilt_rate_max_rad_s: PosFloat  #: bound on sqrt(omega_x^2 + omega_y^2), rad/s
+    thrust_margin_N: NonNegFloat  #: thrust kept in [T_min + margin, T_max - margin], N
+    w_speed: NonNegFloat  #: weight of the cubic speed violation (0 disables)
+    w_thrust: NonNegFloat  #: weight of the cubic thrust violation (0 disables)
+    w_tilt: NonNegFloat  #: weight of the cubic tilt violation (0 disables)
+    w_rate: NonNegFloat  #: weight of the cubic tilt-rate violation (0 disables)
+    samples_per_piece: Annotated[int, Field(ge=1)]  #: trapezoid intervals per piece
+    init_speed_m_s: PosFloat  #: initial durations = piece length / this, m/s
+    max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS iteration cap
+    gtol: PosFloat  #: L-BFGS projected-gradient tolerance
+    ftol: PosFloat  #: L-BFGS relative cost-decrease tolerance
+
+
+class TrackingParams(_Section):
+    """Flatness-based tracking controller (Faessler et al. 2017; paper Sec. III-A)."""
+
+    kp_per_s2: PosVec3  #: position gain (x, y, z), 1/s^2
+    kv_per_s: PosVec3  #: velocity gain (x, y, z), 1/s
+    k_att_per_s: PosVec3  #: attitude-error to body-rate gain (x, y, z), 1/s
+    predict_delay: bool  #: predict the delayed observation forward with the past commands
+    delay_s: NonNegFloat  #: observation delay the predictor compensates, s
+
+
 class Params(_Section):
     """The whole ``params.yaml``."""
 
@@ -178,6 +207,8 @@ class Params(_Section):
     train: TrainParams
     sim_compare: SimCompareParams
     delay_sweep: DelaySweepParams
+    minco: MincoParams
+    tracking: TrackingParams
 
     @model_validator(mode="after")
     def _pair_delay(self) -> Params:

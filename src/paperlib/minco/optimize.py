@@ -1,0 +1,210 @@
+"""Time-optimal MINCO through fixed waypoints (Wang et al. T-RO 2022, Sec. VI; GCOPTER).
+
+Decision variables: unconstrained ``tau`` (M,) mapped to durations by
+:func:`paperlib.minco.minco.tau_to_T`. Cost (GCOPTER ``costFunctional``)::
+
+    J = rho * sum_i T_i  +  sum_i int |p_i'''|^2  +  sum_i (T_i/K) sum_j w_j P(v, a, j)(s_j T_i)
+
+with ``K`` samples per piece, trapezoid weights ``w_j`` (1/2 at the ends), ``s_j = j/K``,
+and the penalty ``P`` a sum of weighted cubic violations (``max(0, g)^3``) of
+
+* speed       ``g = |v|^2 - v_max^2``,
+* thrust      ``g = T - (T_max - margin)`` and ``(T_min + margin) - T``,
+* tilt        ``g = cos(theta_max) - z_b.e3``,
+* tilt rate   ``g = omega_x^2 + omega_y^2 - omega_max^2``,
+
+all through the flatness map of :mod:`paperlib.minco.flatness` (drag included). The
+gradient w.r.t. the durations, by the adjoint of the MINCO system, drives
+``scipy.optimize.minimize(method="L-BFGS-B", jac=True)``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from paperlib.config import MincoParams
+from paperlib.minco import flatness
+from paperlib.minco.minco import Minco, T_to_tau, basis, grad_tau, tau_to_T
+from paperlib.quad import Vehicle
+
+
+def _cube(g: np.ndarray, w: float) -> tuple[np.ndarray, np.ndarray]:
+    """``w max(0, g)^3`` and its derivative ``3 w max(0, g)^2``."""
+    gp = np.maximum(g, 0.0)
+    return w * gp**3, 3.0 * w * gp * gp
+
+
+@dataclass(frozen=True)
+class Penalty:
+    """Pointwise constraint penalty ``P(v, a, j)`` with gradients (forward/backward pair).
+
+    Built from :class:`paperlib.config.MincoParams` and the vehicle by :meth:`make`.
+    """
+
+    veh: Vehicle
+    v_max: float
+    t_lo: float
+    t_hi: float
+    cos_tilt_max: float
+    rate_max: float
+    w_speed: float
+    w_thrust: float
+    w_tilt: float
+    w_rate: float
+
+    @classmethod
+    def make(cls, veh: Vehicle, p: MincoParams) -> Penalty:
+        return cls(
+            veh,
+            p.v_max_m_s,
+            veh.thrust_min_N + p.thrust_margin_N,
+            veh.thrust_max_N - p.thrust_margin_N,
+            float(np.cos(p.tilt_max_rad)),
+            p.tilt_rate_max_rad_s,
+            p.w_speed,
+            p.w_thrust,
+            p.w_tilt,
+            p.w_rate,
+        )
+
+    def __call__(self, v: np.ndarray, a: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Penalty (...) and its gradients w.r.t. v, a, j (..., 3)."""
+        pen = np.zeros(v.shape[:-1])
+        gv, ga, gj = np.zeros_like(v), np.zeros_like(v), np.zeros_like(v)
+        if self.w_speed > 0:
+            c, d = _cube(np.sum(v * v, axis=-1) - self.v_max**2, self.w_speed)
+            pen += c
+            gv += 2.0 * d[..., None] * v
+        if self.w_thrust > 0:
+            T, tv, ta = flatness.thrust_and_grad(v, a, self.veh)
+            c1, d1 = _cube(T - self.t_hi, self.w_thrust)
+            c2, d2 = _cube(self.t_lo - T, self.w_thrust)
+            dd = (d1 - d2)[..., None]
+            pen += c1 + c2
+            gv += dd * tv
+            ga += dd * ta
+        if self.w_tilt > 0:
+            cz, cv, ca = flatness.tilt_cos_and_grad(v, a, self.veh)
+            c, d = _cube(self.cos_tilt_max - cz, self.w_tilt)
+            pen += c
+            gv -= d[..., None] * cv
+            ga -= d[..., None] * ca
+        if self.w_rate > 0:
+            h, hv, ha, hj = flatness.tilt_rate_sq_and_grad(v, a, j, self.veh)
+            c, d = _cube(h - self.rate_max**2, self.w_rate)
+            pen += c
+            d = d[..., None]
+            gv += d * hv
+            ga += d * ha
+            gj += d * hj
+        return pen, gv, ga, gj
+
+
+def sampled_penalty(
+    traj: Minco, penalty: Penalty, samples: int
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Trapezoid-sampled integral of ``penalty`` along every piece.
+
+    Returns
+    -------
+    cost : float.
+    grad_c : (M, 6, 3) partial w.r.t. the coefficients.
+    grad_T : (M,) partial w.r.t. the durations (fixed coefficients; the sample times move).
+    """
+    K = samples
+    s = np.arange(K + 1) / K
+    wt = np.ones(K + 1)
+    wt[0] = wt[-1] = 0.5
+    T = traj.durations
+    B = basis(s[None, :] * T[:, None], 5)  # (M, K+1, 5, 6)
+    d = np.einsum("mjdk,mkx->mjdx", B[:, :, 1:5], traj.coeffs)  # v, a, j, snap
+    v, a, j, sn = d[:, :, 0], d[:, :, 1], d[:, :, 2], d[:, :, 3]
+    pen, gv, ga, gj = penalty(v, a, j)
+    step = (T / K)[:, None] * wt[None, :]  # (M, K+1) quadrature weights
+    cost = float(np.sum(step * pen))
+    # dP/dc through v = beta' c etc.
+    gc = np.einsum("mjk,mjx->mkx", step[..., None] * B[:, :, 1], gv)
+    gc += np.einsum("mjk,mjx->mkx", step[..., None] * B[:, :, 2], ga)
+    gc += np.einsum("mjk,mjx->mkx", step[..., None] * B[:, :, 3], gj)
+    dpdt = np.sum(gv * a + ga * j + gj * sn, axis=-1)  # dP/dt along the piece
+    gT = np.sum(wt * pen, axis=1) / K + np.sum(step * s[None, :] * dpdt, axis=1)
+    return cost, gc, gT
+
+
+def total_cost(
+    traj: Minco, penalty: Penalty, p: MincoParams
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """``rho sum T + energy + penalties``; total gradients w.r.t. T (M,) and waypoints (M-1, 3)."""
+    e, gc, gT = traj.energy_and_grad()
+    pc, pgc, pgT = sampled_penalty(traj, penalty, p.samples_per_piece)
+    cost = p.rho * traj.total_time + e + pc
+    gT_tot, gq, _, _ = traj.propagate_grad(gc + pgc, gT + pgT + p.rho)
+    return cost, gT_tot, gq
+
+
+def initial_durations(head: np.ndarray, tail: np.ndarray, waypoints: np.ndarray, speed: float):
+    """Piece lengths over ``speed`` (at least 0.05 s): (M,) s."""
+    pts = np.vstack([np.asarray(head)[0], np.reshape(waypoints, (-1, 3)), np.asarray(tail)[0]])
+    return np.maximum(np.linalg.norm(np.diff(pts, axis=0), axis=1) / speed, 0.05)
+
+
+def optimize_time(
+    head: np.ndarray,
+    tail: np.ndarray,
+    waypoints: np.ndarray,
+    vehicle: Vehicle,
+    params: MincoParams,
+    durations0: np.ndarray | None = None,
+) -> tuple[Minco, dict[str, Any]]:
+    """Minimise ``rho T + energy + penalties`` over the durations (waypoints fixed).
+
+    Parameters
+    ----------
+    head, tail : (3, 3) [p; v; a] boundary states, world frame.
+    waypoints : (M-1, 3) fixed intermediate waypoints, m.
+    vehicle : mass, drag and thrust range used by the penalties.
+    params : weights, limits and L-BFGS settings.
+    durations0 : (M,) initial durations, s; default :func:`initial_durations`.
+
+    Returns
+    -------
+    traj : the optimised :class:`Minco`.
+    info : ``solve_s`` (wall time), ``iterations``, ``nfev``, ``cost``, ``success``,
+        ``message``, ``total_time_s``.
+    """
+    t0 = time.perf_counter()
+    head = np.asarray(head, dtype=float).reshape(3, 3)
+    tail = np.asarray(tail, dtype=float).reshape(3, 3)
+    wps = np.asarray(waypoints, dtype=float).reshape(-1, 3)
+    penalty = Penalty.make(vehicle, params)
+    if durations0 is None:
+        durations0 = initial_durations(head, tail, wps, params.init_speed_m_s)
+
+    def fun(tau: np.ndarray) -> tuple[float, np.ndarray]:
+        traj = Minco.from_waypoints(head, tail, wps, tau_to_T(tau))
+        cost, gT, _ = total_cost(traj, penalty, params)
+        return cost, gT * grad_tau(tau)
+
+    res = minimize(
+        fun,
+        T_to_tau(np.asarray(durations0, dtype=float)),
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": params.max_iter, "gtol": params.gtol, "ftol": params.ftol},
+    )
+    traj = Minco.from_waypoints(head, tail, wps, tau_to_T(res.x))
+    info = {
+        "solve_s": time.perf_counter() - t0,
+        "iterations": int(res.nit),
+        "nfev": int(res.nfev),
+        "cost": float(res.fun),
+        "success": bool(res.success),
+        "message": str(res.message),
+        "total_time_s": traj.total_time,
+    }
+    return traj, info

@@ -1,0 +1,266 @@
+"""MINCO (minimum jerk), its adjoint gradients, the flatness map and time optimisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from paperlib import quad
+from paperlib.config import MincoParams
+from paperlib.evaluation.tracks import TRACK7_END, TRACK7_START, TRACK7_WAYPOINTS
+from paperlib.minco import flatness
+from paperlib.minco.minco import Minco, T_to_tau, grad_tau, tau_to_T
+from paperlib.minco.optimize import Penalty, optimize_time, total_cost
+
+VEH = quad.Vehicle(
+    mass_kg=0.195,
+    thrust_min_N=0.1,
+    thrust_max_N=4.2,
+    inertia_kgm2=(1.5e-4, 1.5e-4, 2.6e-4),
+    drag_per_s=(0.3, 0.3, 0.1),
+    omega_max_rad_s=(10.0, 10.0, 3.0),
+    torque_max_Nm=(0.05, 0.05, 0.01),
+)
+
+PARAMS = MincoParams(
+    rho=500.0,
+    v_max_m_s=6.0,
+    tilt_max_rad=1.2,
+    tilt_rate_max_rad_s=8.0,
+    thrust_margin_N=0.2,
+    w_speed=1e3,
+    w_thrust=1e4,
+    w_tilt=1e4,
+    w_rate=1e2,
+    samples_per_piece=16,
+    init_speed_m_s=3.0,
+    max_iter=200,
+    gtol=1e-6,
+    ftol=1e-10,
+)
+
+
+def random_problem(seed: int, M: int = 4):
+    rng = np.random.default_rng(seed)
+    head = rng.normal(size=(3, 3))
+    tail = rng.normal(size=(3, 3))
+    wps = rng.normal(size=(M - 1, 3))
+    T = rng.uniform(0.5, 2.0, M)
+    return head, tail, wps, T
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(np.asarray(a) - b)) / max(np.max(np.abs(b)), 1e-12))
+
+
+def central_fd(f, x: np.ndarray, h: float) -> np.ndarray:
+    g = np.zeros(x.size)
+    for k in range(x.size):
+        e = np.zeros(x.size)
+        e[k] = h
+        g[k] = (f((x.ravel() + e).reshape(x.shape)) - f((x.ravel() - e).reshape(x.shape))) / (2 * h)
+    return g.reshape(x.shape)
+
+
+# ------------------------------------------------------------------------- MINCO itself
+@pytest.mark.parametrize("M", [1, 2, 5])
+def test_meets_boundary_states_and_waypoints_exactly(M: int) -> None:
+    head, tail, wps, T = random_problem(M, M)
+    m = Minco.from_waypoints(head, tail, wps, T)
+    tf = m.total_time
+    np.testing.assert_allclose(np.stack([m.pos(0.0), m.vel(0.0), m.acc(0.0)]), head, atol=1e-10)
+    np.testing.assert_allclose(np.stack([m.pos(tf), m.vel(tf), m.acc(tf)]), tail, atol=1e-10)
+    np.testing.assert_allclose(m.pos(m.junction_times[1:-1]), wps.reshape(-1, 3), atol=1e-10)
+
+
+def test_is_c4_at_the_junctions() -> None:
+    """Minimum-jerk optimality: derivatives 0..4 continuous (Wang et al. Thm. 2)."""
+    m = Minco.from_waypoints(*random_problem(3))
+    for i, tj in enumerate(m.junction_times[1:-1]):
+        from paperlib.minco.minco import basis
+
+        left = basis(m.durations[i], 5) @ m.coeffs[i]
+        right = basis(0.0, 5) @ m.coeffs[i + 1]
+        np.testing.assert_allclose(left, right, atol=1e-8, err_msg=f"junction at {tj}")
+
+
+def test_minimum_jerk_rest_to_rest_is_the_classic_quintic() -> None:
+    """One piece rest-to-rest: p = p0 + d (10 s^3 - 15 s^4 + 6 s^5), energy 720 d^2 / T^5."""
+    d, T = np.array([2.0, -1.0, 0.5]), 1.7
+    head = np.zeros((3, 3))
+    tail = np.zeros((3, 3))
+    tail[0] = d
+    m = Minco.from_waypoints(head, tail, np.zeros((0, 3)), [T])
+    s = np.linspace(0, 1, 11)
+    np.testing.assert_allclose(m.pos(s * T), np.outer(10 * s**3 - 15 * s**4 + 6 * s**5, d))
+    assert m.energy_and_grad()[0] == pytest.approx(720 * d @ d / T**5, rel=1e-12)
+
+
+def test_energy_closed_form_matches_quadrature() -> None:
+    m = Minco.from_waypoints(*random_problem(4))
+    t = np.linspace(0, m.total_time, 400_001)
+    j = m.jerk(t)
+    assert m.energy_and_grad()[0] == pytest.approx(np.trapezoid(np.sum(j * j, axis=1), t), rel=1e-7)
+
+
+def test_energy_gradients_match_finite_differences() -> None:
+    head, tail, wps, T = random_problem(5)
+
+    def energy(head=head, tail=tail, wps=wps, T=T) -> float:
+        return Minco.from_waypoints(head, tail, wps, T).energy_and_grad()[0]
+
+    m = Minco.from_waypoints(head, tail, wps, T)
+    gT, gq, gh, gt = m.propagate_grad(*m.energy_and_grad()[1:])
+    assert rel_err(gT, central_fd(lambda x: energy(T=x), T, 1e-6)) < 1e-5
+    assert rel_err(gq, central_fd(lambda x: energy(wps=x), wps, 1e-6)) < 1e-5
+    assert rel_err(gh, central_fd(lambda x: energy(head=x), head, 1e-6)) < 1e-5
+    assert rel_err(gt, central_fd(lambda x: energy(tail=x), tail, 1e-6)) < 1e-5
+
+
+def test_penalised_cost_gradients_match_finite_differences() -> None:
+    """All four penalties active (tight limits) plus rho T and energy, through the adjoint."""
+    head = np.array([[0.0, 0, 1], [3, 0, 0], [0, 0, 0]])
+    tail = np.array([[2.0, 2, 1], [0, 3, 0], [0, 0, 0]])
+    wps = np.array([[1.5, 0.5, 1.2], [2.0, 1.2, 1.0]])
+    T = np.array([0.4, 0.3, 0.5])
+    tight = PARAMS.model_copy(
+        update={
+            "v_max_m_s": 2.0,
+            "tilt_rate_max_rad_s": 1.0,
+            "tilt_max_rad": 0.3,
+            "thrust_margin_N": 1.6,
+        }
+    )
+    pen = Penalty.make(VEH, tight)
+
+    def cost(T=T, wps=wps) -> float:
+        return total_cost(Minco.from_waypoints(head, tail, wps, T), pen, tight)[0]
+
+    _, gT, gq = total_cost(Minco.from_waypoints(head, tail, wps, T), pen, tight)
+    # each penalty contributes
+    for key in ("w_speed", "w_thrust", "w_tilt", "w_rate"):
+        off = Penalty.make(VEH, tight.model_copy(update={key: 0.0}))
+        assert total_cost(Minco.from_waypoints(head, tail, wps, T), off, tight)[0] < cost()
+    assert rel_err(gT, central_fd(lambda x: cost(T=x), T, 1e-7)) < 1e-5
+    assert rel_err(gq, central_fd(lambda x: cost(wps=x), wps, 1e-7)) < 1e-5
+
+
+def test_time_map_is_a_c2_diffeomorphism() -> None:
+    tau = np.linspace(-4, 4, 81)
+    T = tau_to_T(tau)
+    assert np.all(T > 0) and np.all(np.diff(T) > 0)
+    np.testing.assert_allclose(T_to_tau(T), tau, atol=1e-12)
+    np.testing.assert_allclose(grad_tau(tau), (tau_to_T(tau + 1e-6) - tau_to_T(tau - 1e-6)) / 2e-6)
+    # value, slope and curvature all 1 on both sides of tau = 0
+    h = 1e-4
+    for s in (-1, 1):
+        t1, t2 = tau_to_T(s * h), tau_to_T(2 * s * h)
+        assert (t1 - 1) / (s * h) == pytest.approx(1, abs=1e-3)
+        assert (t2 - 2 * t1 + 1) / h**2 == pytest.approx(1, abs=1e-2)
+
+
+# ------------------------------------------------------------------------- flatness
+def test_flatness_hover_is_mg_level_and_still() -> None:
+    z = np.zeros(3)
+    fs = flatness.flat_to_state(z, z, z, VEH, psi=0.7)
+    assert fs.thrust == pytest.approx(VEH.mass_kg * quad.GRAVITY)
+    np.testing.assert_allclose(fs.q, [np.cos(0.35), 0, 0, np.sin(0.35)], atol=1e-12)
+    np.testing.assert_allclose(fs.omega, 0, atol=1e-12)
+
+
+def test_flatness_heading_is_the_zyx_yaw_of_the_attitude() -> None:
+    rng = np.random.default_rng(3)
+    v, a, j = rng.normal(size=(3, 50, 3)) * [[[2.0]], [[4.0]], [[10.0]]]
+    psi = rng.uniform(-3, 3, 50)
+    fs = flatness.flat_to_state(v, a, j, VEH, psi)
+    np.testing.assert_allclose(quad.wrap_angle(quad.quat_yaw(fs.q) - psi), 0, atol=1e-9)
+    _, z, _ = flatness.thrust_vector(v, a, VEH)
+    np.testing.assert_allclose(quad.quat_to_rotmat(fs.q)[..., 2], z, atol=1e-12)
+
+
+def test_rotmat_to_quat_inverts_quat_to_rotmat() -> None:
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 0] < 0] *= -1
+    np.testing.assert_allclose(flatness.rotmat_to_quat(quad.quat_to_rotmat(q)), q, atol=1e-12)
+
+
+def test_flatness_inputs_through_our_dynamics_reproduce_the_trajectory() -> None:
+    """Integrate eq. (2) (p, v, q) under (T, omega) from the map: stays on the MINCO path."""
+    head = np.array([[0.0, 0, 1], [1, 0, 0], [0, 0, 0]])
+    tail = np.array([[2.0, 1.5, 1.6], [0, 2, 0.5], [1, 0, 0]])
+    m = Minco.from_waypoints(head, tail, np.array([[1.2, 0.2, 1.4]]), [0.6, 0.6])
+    psi0, psi_rate = 0.2, 0.8
+
+    def inputs(t: float):
+        fs = flatness.flat_to_state(
+            m.vel(t), m.acc(t), m.jerk(t), VEH, psi0 + psi_rate * t, psi_rate
+        )
+        return fs
+
+    def deriv(x: np.ndarray, t: float) -> np.ndarray:
+        fs = inputs(t)
+        x = x.copy()
+        x[quad.W] = fs.omega  # the rate is tracked exactly
+        xd = quad.f_numpy(x, np.array([fs.thrust, 0, 0, 0]), VEH)
+        xd[quad.W] = 0.0
+        return xd
+
+    fs0 = inputs(0.0)
+    x = np.concatenate([m.pos(0.0), m.vel(0.0), fs0.q, fs0.omega])
+    dt, t = 1e-3, 0.0
+    err = 0.0
+    while t < m.total_time - 1e-9:
+        k1 = deriv(x, t)
+        k2 = deriv(x + dt / 2 * k1, t + dt / 2)
+        k3 = deriv(x + dt / 2 * k2, t + dt / 2)
+        k4 = deriv(x + dt * k3, t + dt)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x[quad.Q] /= np.linalg.norm(x[quad.Q])
+        t += dt
+        err = max(err, float(np.linalg.norm(x[quad.P] - m.pos(t))))
+    assert err < 1e-3  # m, over 1.2 s
+    qe = inputs(t).q
+    assert abs(abs(qe @ x[quad.Q]) - 1) < 1e-6  # attitude reproduced too (heading included)
+
+
+def test_flatness_rejects_unequal_horizontal_drag() -> None:
+    veh = quad.Vehicle(**{**VEH.__dict__, "drag_per_s": (0.3, 0.2, 0.1)})
+    with pytest.raises(ValueError, match="d_x == d_y"):
+        flatness.flat_to_state(np.zeros(3), np.zeros(3), np.zeros(3), veh)
+
+
+# ------------------------------------------------------------------------- optimisation
+def test_transition_segment_optimises_fast_and_within_limits() -> None:
+    """A 3-piece transition from a moving state through two waypoints to a moving state."""
+    head = np.array([[0.0, 0, 1], [3, 0, 0], [0, 0, 0]])
+    tail = np.array([[2.0, 2, 1], [0, 3, 0], [0, 0, 0]])
+    wps = np.array([[1.5, 0.5, 1.2], [2.0, 1.2, 1.0]])
+    times = []
+    for _ in range(5):
+        m, info = optimize_time(head, tail, wps, VEH, PARAMS)
+        times.append(info["solve_s"])
+    assert info["success"], info["message"]
+    assert np.median(times) < 0.1  # typically ~9 ms (OPENBLAS_NUM_THREADS=1), loose for CI
+    t = np.linspace(0, m.total_time, 2001)
+    fs = flatness.flat_to_state(m.vel(t), m.acc(t), m.jerk(t), VEH)
+    assert np.max(np.linalg.norm(m.vel(t), axis=1)) < PARAMS.v_max_m_s * 1.02
+    assert VEH.thrust_min_N < fs.thrust.min() and fs.thrust.max() < VEH.thrust_max_N
+    np.testing.assert_allclose(m.pos(m.junction_times[1:-1]), wps, atol=1e-10)
+
+
+def test_track7_minimum_time_is_faster_with_a_smaller_time_weight_penalty() -> None:
+    head = np.zeros((3, 3))
+    tail = np.zeros((3, 3))
+    head[0], tail[0] = TRACK7_START, TRACK7_END
+    m, info = optimize_time(head, tail, TRACK7_WAYPOINTS, VEH, PARAMS)
+    assert info["solve_s"] < 2.0
+    np.testing.assert_allclose(m.pos(m.junction_times[1:-1]), TRACK7_WAYPOINTS, atol=1e-10)
+    slow, _ = optimize_time(head, tail, TRACK7_WAYPOINTS, VEH, PARAMS.model_copy(update={"rho": 5}))
+    assert m.total_time < slow.total_time
+    t = np.linspace(0, m.total_time, 4001)
+    fs = flatness.flat_to_state(m.vel(t), m.acc(t), m.jerk(t), VEH)
+    assert fs.thrust.max() < VEH.thrust_max_N
+    # speed reached on the paper's track: paper's MINCO row v_max 5.0 m/s, t_f 8.20 s
+    assert 3.0 < np.max(np.linalg.norm(m.vel(t), axis=1)) < PARAMS.v_max_m_s * 1.02
