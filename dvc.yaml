@@ -131,3 +131,41 @@ stages:
     plots:
       - results/figures/delay_sweep.png:
           cache: false
+  multi_waypoint:
+    cmd: >-
+      papermill notebooks/05_multi_waypoint.ipynb results/notebooks/05_multi_waypoint.ipynb -k python3
+      -p params_path params.yaml -p model_dir models -p results_dir results
+    deps:
+      - notebooks/05_multi_waypoint.ipynb
+      - models
+      - src/paperlib/evaluation
+      - src/paperlib/control
+      - src/paperlib/minco
+      - src/paperlib/planning
+      - src/paperlib/sim.py
+      - src/paperlib/quad.py
+      - src/paperlib/config.py
+    params:
+      - d_tol_m
+      - vehicle
+      - planner
+      - sim
+      - minco
+      - tracking
+      - transition
+      - multi_waypoint
+    outs:
+      - results/notebooks/05_multi_waypoint.ipynb:
+          cache: false
+      - results/tables/multi_waypoint.md:
+          cache: false
+      - results/tables/multi_waypoint.csv:
+          cache: false
+      - results/tables/multi_waypoint_moving.csv:
+          cache: false
+    metrics:
+      - results/metrics/multi_waypoint.json:
+          cache: false
+    plots:
+      - results/figures/multi_waypoint.png:
+          cache: false

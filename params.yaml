@@ -19,7 +19,7 @@ box:                            # flight box for sampling (paper Sec. III-B)
 sim:                            # closed-loop simulator (paper Sec. III-B)
   dt_s: 0.0025                  # RK4 integration step
   control_period_s: 0.01        # controller period (100 Hz, as in the paper's flights)
-  rate_gain_per_s: [40.0, 40.0, 20.0]     # P gain of the body-rate loop: tau = J K (omega_c - omega)
+  rate_gain_per_s: [100.0, 100.0, 50.0]   # P gain of the body-rate loop: tau = J K (omega_c - omega)
   thrust_tau_s: 0.0             # first-order thrust time constant (0 = thrust follows the command)
   delay_s: 0.03                 # observation delay (paper: ~30 ms)
   arrival_radius_m: 0.2         # t_f = first time within this distance of the final waypoint
@@ -34,12 +34,13 @@ planner:                        # time-optimal planner (CasADi + IPOPT)
   tol: 1.0e-6                   # IPOPT convergence tolerance
   max_cpu_s: 600.0              # IPOPT wall-time cap per solve
   linear_solver: mumps          # IPOPT linear solver
+  yaw_rate_max_rad_s: 0.0       # planner's yaw-rate bound (<= vehicle's); 0: no yaw motion (README)
   codegen: true                 # compile the NLP to C once (cached in ~/.cache/paperlib or $PAPERLIB_CACHE)
   codegen_flags: "-O1"          # C compiler flags for that code
   validate_tol_m: 0.02          # max position error when the solution is re-integrated finely
 
 dataset:                        # CPC dataset and state-control pairs (paper Sec. II-C, eqs. 6-7)
-  n_tasks: 1500                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
+  n_tasks: 2000                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
   min_leg_m: 1.0                # both legs at least this long (tasks are resampled until they are), m
   shard_size: 20                # task indices per shard: one Dask task and one Parquet shard each
   n_workers: 0                  # local Dask worker processes (1 thread each); 0 = one per CPU core
@@ -58,6 +59,7 @@ train:                          # WN&CNet (paper Sec. II-D; widths not given the
   lr_patience: 3                # epochs without improvement before the LR drops
   patience: 10                  # early stop after this many epochs without improvement
   weight_decay: 0.0             # Adam weight decay
+  input_noise: 0.02             # std of Gaussian noise on normalised inputs (robustness off the plans)
   device: auto                  # auto (CUDA when present) | cpu | cuda
 
 sim_compare:                    # held-out benchmark (paper Sec. III-B)
@@ -93,3 +95,24 @@ tracking:                       # flatness-based tracking controller (Faessler e
   k_att_per_s: [8.0, 8.0, 4.0]  # attitude error -> body-rate gain (x, y, z), 1/s
   predict_delay: true           # predict the delayed observation forward with the past commands
   delay_s: 0.03                 # delay the predictor compensates (= sim.delay_s), s
+
+transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
+  v_in_m_s: 2.5                 # 'same direction': enter the transition when the speed drops below this, m/s
+  v_out_m_s: 2.5                # 'same direction': leave it where the predicted speed exceeds this, m/s
+  a_in_m_s2: 6.0                # 'opposite direction': enter when |a| drops below this, m/s^2
+  a_out_m_s2: 6.0               # 'opposite direction': leave where the predicted |a| exceeds this, m/s^2
+  pass_radius_m: 0.5            # the pair's first waypoint counts as passed within this distance, m
+  rollout_t_max_s: 1.5          # net rollout from hover at the next waypoint that predicts p_out, s
+  min_leg_s: 0.1                # the net flies at least this long after a hand-back, s
+  minco_max_iter: 40            # L-BFGS iteration cap of the online MINCO solve (bounds T_p)
+  minco_rho: 5000.0             # time weight rho of the transition segments (minco.rho is for whole tracks), 1/s
+
+multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C, III-D)
+  t_max_s: 20.0                 # time limit of a 7-waypoint flight, s
+  run_cpc: true                 # plan the CPC benchmark (multi-phase + warm CPC); false skips it
+  moving_laps: 3                # passes start -> moving waypoint -> end, back and forth (paper: 3 laps)
+  moving_dwell_s: 0.5           # hover at an endpoint after arriving before the next pass, s
+  moving_t_max_s: 30.0          # time limit of one moving-waypoint flight (all laps), s
+  flower_t_max_s: 40.0          # time limit of the flower flight, s
+  pass_check_m: 0.3             # a waypoint counts as passed within this distance (E_max check, flower), m
+  flower_min_speed_m_s: 0.5     # 'no hover': the speed from the first to the last petal point stays above this, m/s

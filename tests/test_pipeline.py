@@ -20,11 +20,19 @@ TINY = {
     "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256},
     "sim_compare": {"n_tasks": 3, "t_max_s": 4.0, "n_plot": 2},
     "delay_sweep": {"delays_s": [0.0, 0.03], "t_max_s": 4.0},
+    "multi_waypoint": {
+        "t_max_s": 3.0,
+        "run_cpc": False,  # the 8-leg CPC without codegen takes minutes
+        "moving_laps": 1,
+        "moving_t_max_s": 2.0,
+        "flower_t_max_s": 2.0,
+    },
+    "transition": {"rollout_t_max_s": 0.5},
 }
 
 
 def test_notebooks_are_thin() -> None:
-    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04"]
+    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05"]
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
@@ -91,6 +99,20 @@ def tiny_run(tmp_path_factory) -> Path:
             ],
         ),
         ("delay_sweep", ["delays_s", "net_tf_s", "cpc_tf_s", "trained_delay_s"]),
+        (
+            "multi_waypoint",
+            [
+                "cpc_tf_s",
+                "minco_tf_s",
+                "net_tf_s",
+                "stopgo_tf_s",
+                "net_vmax",
+                "net_emax_m",
+                "transition_tp_ms_median",
+                "moving_emax_m",
+                "flower_completed",
+            ],
+        ),
     ],
 )
 def test_stage_outputs(tiny_run: Path, stage: str, keys: list[str]) -> None:
@@ -110,6 +132,9 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
         assert (tiny_run / "models" / f).stat().st_size > 0
     sc = json.loads((res / "metrics" / "sim_compare.json").read_text())
     assert sc["n_tasks"] <= 3 and 0 <= sc["success_rate"] <= 1
-    for fig in ("cpc_dataset", "train_loss", "sim_compare", "delay_sweep"):
+    mw = json.loads((res / "metrics" / "multi_waypoint.json").read_text())
+    assert len(mw["moving_emax_m"]) == 4 and mw["cpc_tf_s"] is None  # CPC skipped
+    assert "| method" in (res / "tables" / "multi_waypoint.md").read_text()
+    for fig in ("cpc_dataset", "train_loss", "sim_compare", "delay_sweep", "multi_waypoint"):
         assert (res / "figures" / f"{fig}.png").stat().st_size > 1000
     assert "| metric" in (res / "tables" / "sim_compare.md").read_text()

@@ -78,9 +78,10 @@ def test_vertical_climb_between_analytic_bounds() -> None:
     assert lower * 0.99 <= traj.t_final <= upper * 1.02
 
 
-def test_heading_option_meets_the_requested_heading(mp: MultiPhasePlanner) -> None:
+def test_heading_option_meets_the_requested_heading() -> None:
     task = dataclasses.replace(TASK, headings=np.deg2rad([-60.0, 0.0]))
-    traj = mp.plan(task)
+    pp = PP.model_copy(update={"yaw_rate_max_rad_s": VEH.omega_max_rad_s[2]})
+    traj = MultiPhasePlanner(VEH, pp, D_TOL).plan(task)
     k1 = int(np.argmin(np.abs(traj.t - traj.wp_times[0])))
     yaw1 = quad.quat_yaw(traj.x[k1, quad.Q])
     dp = np.linalg.norm(traj.x[k1, :3] - task.waypoints[0])

@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from paperlib import quad
-from paperlib.control.transition import StopAndGoController, Turn, classify_track, classify_turn
+from paperlib.control.transition import (
+    StopAndGoController,
+    TransitionController,
+    Turn,
+    classify_track,
+    classify_turn,
+    guess_durations,
+    model_acceleration,
+    predict_forward,
+)
 from paperlib.evaluation.tracks import TRACK7_WAYPOINTS
 
 VEH = quad.Vehicle(
@@ -70,3 +81,133 @@ def test_stop_and_go_switches_after_passing_each_waypoint() -> None:
 def test_stop_and_go_rejects_a_single_waypoint() -> None:
     with pytest.raises(ValueError, match="K >= 2"):
         StopAndGoController(hover_policy, VEH, np.zeros((1, 3)))
+
+
+# --------------------------------------------------------------------------------------
+# TransitionController
+# --------------------------------------------------------------------------------------
+
+
+def standin_policy(x: np.ndarray) -> np.ndarray:
+    """Stateless stand-in for a trained net (same I/O, paper eqs. 6-7).
+
+    PD towards ``wp1`` (with a pass-through speed along the leg) until the plane through
+    ``wp1`` normal to the leg is crossed, then PD to hover at ``wp2``; the desired
+    acceleration becomes thrust and body rates by aligning the body z axis.
+    """
+    dp1, dp2, v, rpy = x[:, 0:3], x[:, 3:6], x[:, 6:9], x[:, 9:12]
+    leg = dp2 - dp1
+    before = (np.sum(dp1 * leg, axis=1) > 0) & (np.linalg.norm(dp1, axis=1) > 0.05)
+    u = leg / np.maximum(np.linalg.norm(leg, axis=1, keepdims=True), 1e-9)
+    aim = np.where(before[:, None], dp1, dp2)
+    vref = np.where(before[:, None], 2.0 * u, 0.0)
+    a = 6.0 * aim + 4.0 * (vref - v)
+    a *= np.minimum(1.0, 12.0 / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9))
+    f = a + np.array([0.0, 0.0, quad.GRAVITY])
+    R = quad.quat_to_rotmat(quad.euler_to_quat(rpy))
+    zb = R[:, :, 2]
+    zd = f / np.linalg.norm(f, axis=1, keepdims=True)
+    e = np.einsum("bji,bj->bi", R, np.cross(zb, zd))
+    out = np.zeros((len(x), 4))
+    out[:, :2] = 12.0 * e[:, :2]
+    out[:, 2] = -2.0 * rpy[:, 2]
+    out[:, 3] = VEH.mass_kg * np.sum(f * zb, axis=1)
+    return out
+
+
+@pytest.fixture(scope="module")
+def params():
+    from paperlib import config
+
+    return config.load(Path(__file__).resolve().parents[1] / "params.yaml")
+
+
+def _fly_transition(policy, P, wps, start, t_max):
+    from paperlib import sim
+
+    ctrl = TransitionController(
+        policy, VEH, wps, P.sim, P.transition, P.minco, P.tracking, start=start
+    )
+    res = sim.simulate(quad.hover_state(start), ctrl, VEH, P.sim, t_max)
+    return ctrl, res
+
+
+def _check_flight(ctrl, res, wps, radius, v_min):
+    from paperlib import sim
+
+    t, pos = res.t, res.positions
+    tf = sim.first_arrival(t, pos, wps[-1], 0.2)[0]
+    assert np.isfinite(tf), "never arrived at the final waypoint"
+    for w in wps[:-1]:
+        d, _ = sim.closest_approach(t, pos, w)
+        assert d[0] <= radius, (w, d[0])
+    speed = np.linalg.norm(res.x[0, :, quad.V], axis=1)
+    # Between leaving the start and the final approach it never hovers.
+    t_first = sim.closest_approach(t, pos, wps[0])[1][0]
+    t_last = sim.closest_approach(t, pos, wps[-2])[1][0]
+    sel = (t >= t_first) & (t <= t_last)
+    assert speed[sel].min() > v_min, speed[sel].min()
+    assert len(ctrl.records) >= 1
+    assert np.all(ctrl.tp_s > 0) and np.all(np.isfinite(ctrl.tp_s))
+    return tf
+
+
+def test_transition_standin_passes_every_waypoint_without_stopping(params) -> None:
+    """Same-direction track, even K: net -> transition through wp_1 -> net to the stop."""
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.5, 1.2], [4.5, 0.5, 1.0], [6.0, 0.0, 1.0]])
+    ctrl, res = _fly_transition(standin_policy, params, wps, np.array([0.0, 0, 1]), 6.0)
+    tf = _check_flight(ctrl, res, wps, 0.3, 0.5)
+    rec = ctrl.records[0]
+    assert rec.via == [1] and rec.turn is Turn.SAME
+    np.testing.assert_allclose(rec.minco.pos(0.0), rec.p_in)
+    np.testing.assert_allclose(rec.minco.pos(rec.minco.durations[0]), wps[1], atol=1e-9)
+    np.testing.assert_allclose(rec.minco.pos(rec.minco.total_time), ctrl.exits[1].p, atol=1e-9)
+    assert [m for _, m, _ in ctrl.log] == ["net", "minco", "net"]
+    assert tf < 4.0
+
+
+def test_transition_odd_track_starts_with_minco(params) -> None:
+    """Odd K: the flight starts with a MINCO segment from hover through W_0."""
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.3, 1.1], [4.5, 0.0, 1.0]])
+    ctrl, res = _fly_transition(standin_policy, params, wps, np.array([0.0, 0, 1]), 6.0)
+    assert ctrl.records[0].via == [0] and ctrl.records[0].t_in == 0.0
+    _check_flight(ctrl, res, wps, 0.45, 0.3)  # the stand-in passes wp_1 ~0.35 m off
+
+
+def test_transition_real_net_if_trained(params) -> None:
+    ckpt = Path(__file__).resolve().parents[1] / "models" / "wncnet.ckpt"
+    if not ckpt.exists():
+        pytest.skip("models/wncnet.ckpt not trained yet (dvc repro train)")
+    from paperlib.evaluation.sim_compare import load_policy
+
+    policy, _ = load_policy(ckpt.parent)
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.5, 1.2], [4.5, 0.5, 1.0], [6.0, 0.0, 1.0]])
+    _, res = _fly_transition(policy, params, wps, np.array([0.0, 0, 1]), 6.0)
+    # The machinery must run and measure T_p whatever the net's quality.
+    assert res.x.shape[1] > 1 and np.all(np.isfinite(res.x))
+
+
+def test_predict_forward_matches_tracking_predictor(params) -> None:
+    from paperlib.control.tracking import TrackingController
+
+    x = quad.hover_state([0, 0, 1])
+    x[quad.V] = [3, 1, -1]
+    x[quad.Q] = quad.euler_to_quat(np.array([0.3, -0.5, 0.2]))
+    cmds = [np.array([[3.0, 1.0, -2.0, 0.5]])] * 3
+    tc = TrackingController(None, VEH, params.tracking, 0.01)
+    tc._past.extend(cmds)
+    # p, v, q agree; the body rates are the commanded ones here (no gyroscopic term).
+    np.testing.assert_allclose(
+        predict_forward(x[None], cmds, VEH, 0.01)[:, :10], tc.predict(x[None])[:, :10], atol=5e-4
+    )
+    u = np.array([[3.0, 0, 0, 0]])
+    np.testing.assert_allclose(
+        model_acceleration(x, 3.0, VEH), quad.f_numpy(x[None], u, VEH)[0, quad.V]
+    )
+
+
+def test_guess_durations_positive() -> None:
+    head = np.array([[0, 0, 1.0], [2, 0, 0], [0, 0, 0]])
+    tail = np.array([[2, 0, 1.0], [2, 0, 0], [0, 0, 0]])
+    T = guess_durations(head, tail, np.array([[1.0, 0, 1]]))
+    np.testing.assert_allclose(T, [0.6, 0.6])

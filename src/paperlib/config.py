@@ -107,6 +107,7 @@ class PlannerParams(_Section):
     tol: PosFloat
     max_cpu_s: PosFloat
     linear_solver: str
+    yaw_rate_max_rad_s: NonNegFloat
     codegen: bool
     codegen_flags: str
     validate_tol_m: PosFloat
@@ -145,6 +146,7 @@ class TrainParams(_Section):
     lr_patience: Annotated[int, Field(ge=0)]  #: epochs without improvement before the LR drops
     patience: Annotated[int, Field(ge=1)]  #: early stop after this many epochs without gain
     weight_decay: NonNegFloat
+    input_noise: NonNegFloat  #: std of noise on normalised inputs during training
     device: Literal["auto", "cpu", "cuda"]  #: "auto": CUDA when present
 
 
@@ -194,6 +196,33 @@ class TrackingParams(_Section):
     delay_s: NonNegFloat  #: observation delay the predictor compensates, s
 
 
+class TransitionParams(_Section):
+    """MINCO transition phase between two WN&CNet flights (paper Sec. II-E, Fig. minco sketch)."""
+
+    v_in_m_s: PosFloat  #: 'same direction': enter when the speed drops below this, m/s
+    v_out_m_s: PosFloat  #: 'same direction': exit where the predicted speed exceeds this, m/s
+    a_in_m_s2: PosFloat  #: 'opposite': enter when |acceleration| drops below this, m/s^2
+    a_out_m_s2: PosFloat  #: 'opposite': exit where the predicted |acceleration| exceeds it, m/s^2
+    pass_radius_m: PosFloat  #: the pair's first waypoint counts as passed within this distance, m
+    rollout_t_max_s: PosFloat  #: length of the net rollout from hover that predicts p_out, s
+    min_leg_s: PosFloat  #: the net flies at least this long after a hand-back before re-entering, s
+    minco_max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS cap of the online MINCO (bounds T_p)
+    minco_rho: PosFloat  #: time weight rho of the transition segments (minco.rho elsewhere), 1/s
+
+
+class MultiWaypointParams(_Section):
+    """The ``multi_waypoint`` stage: paper Tables I-III and the flower (Sec. III-C, III-D)."""
+
+    t_max_s: PosFloat  #: time limit of a 7-waypoint flight, s
+    run_cpc: bool  #: plan the CPC benchmark (multi-phase + warm CPC); false skips it
+    moving_laps: Annotated[int, Field(ge=1)]  #: passes start -> moving wp -> end (back and forth)
+    moving_dwell_s: NonNegFloat  #: hover at an endpoint after arrival before the next pass, s
+    moving_t_max_s: PosFloat  #: time limit of one moving-waypoint flight (all laps), s
+    flower_t_max_s: PosFloat  #: time limit of the flower flight, s
+    pass_check_m: PosFloat  #: a waypoint counts as passed within this distance (E_max check), m
+    flower_min_speed_m_s: PosFloat  #: 'no hover': speed from first to last petal stays above, m/s
+
+
 class Params(_Section):
     """The whole ``params.yaml``."""
 
@@ -209,6 +238,8 @@ class Params(_Section):
     delay_sweep: DelaySweepParams
     minco: MincoParams
     tracking: TrackingParams
+    transition: TransitionParams
+    multi_waypoint: MultiWaypointParams
 
     @model_validator(mode="after")
     def _pair_delay(self) -> Params:

@@ -7,17 +7,25 @@ The WN&CNet only knows hover-to-hover flights through two waypoints. On a longer
   radius, so it decelerates towards every ``wp_{i+1}`` it is then told to pass;
 * the MINCO transition (paper Fig. minco sketch) classifies each triple of waypoints by
   :func:`classify_turn` to pick the velocity ('same direction') or the acceleration
-  ('opposite direction') as the entry/exit criterion of the transition phase.
+  ('opposite direction') as the entry/exit criterion of the transition phase;
+  :class:`TransitionController` flies it: net flights towards waypoint pairs joined by
+  MINCO segments tracked by the flatness controller.
 """
 
 from __future__ import annotations
 
+import time
+from collections import deque
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
 
-from paperlib import quad
+from paperlib import quad, sim
+from paperlib.config import MincoParams, SimParams, TrackingParams, TransitionParams
+from paperlib.control.tracking import MincoReference, TrackingController
 from paperlib.control.wncnet import Policy, WNCNetController
+from paperlib.minco import Minco, optimize_time
 
 
 class Turn(Enum):
@@ -94,3 +102,400 @@ class StopAndGoController:
             self.switch_times[b].append(t)
         self.net.set_targets(*self._targets())
         return self.net(t, obs)
+
+
+# --------------------------------------------------------------------------------------
+# MINCO transition phase (paper Sec. II-E)
+# --------------------------------------------------------------------------------------
+
+
+def model_acceleration(x: np.ndarray, thrust: np.ndarray, veh: quad.Vehicle) -> np.ndarray:
+    """Acceleration (..., 3) m/s^2, world, of states ``x`` (..., 13) under ``thrust`` (...) N.
+
+    Paper eq. (2): ``a = T/m z_b - g e3 - R D R^T v`` (torques do not enter it).
+    """
+    x = np.asarray(x, dtype=float)
+    R = quad.quat_to_rotmat(x[..., quad.Q])
+    v = x[..., quad.V]
+    vb = np.einsum("...ji,...j->...i", R, v)  # R^T v
+    drag = np.einsum("...ij,...j->...i", R, np.asarray(veh.drag_per_s) * vb)
+    a = np.asarray(thrust, dtype=float)[..., None] / veh.mass_kg * R[..., :, 2] - drag
+    a[..., 2] -= quad.GRAVITY
+    return a
+
+
+def _rotate(q: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
+    """Quaternions (B, 4) advanced by constant body rates ``w`` (B, 3) over ``h`` s (exact)."""
+    ang = np.linalg.norm(w, axis=1) * h
+    axis = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-12)
+    dq = np.concatenate([np.cos(ang / 2)[:, None], np.sin(ang / 2)[:, None] * axis], axis=1)
+    a0, a1, a2, a3 = q.T
+    b0, b1, b2, b3 = dq.T
+    out = np.stack(
+        [
+            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+        ],
+        axis=1,
+    )
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def predict_forward(
+    x: np.ndarray, cmds: list[np.ndarray], veh: quad.Vehicle, period: float, substeps: int = 2
+) -> np.ndarray:
+    """Delayed states ``x`` (B, 13) rolled forward through ``cmds`` (each (B, 4), one period each).
+
+    The model of :class:`paperlib.control.tracking.TrackingController`'s predictor (rates
+    taken as tracked, thrust as commanded), integrated cheaply: exact attitude update
+    under the commanded rates, then a midpoint step of position and velocity.
+    """
+    x = np.array(x, dtype=float)
+    h = period / substeps
+    for cmd in cmds:
+        thrust = cmd[:, 0]
+        for _ in range(substeps):
+            a0 = model_acceleration(x, thrust, veh)
+            x[:, quad.Q] = _rotate(x[:, quad.Q], cmd[:, 1:], h)
+            a1 = model_acceleration(x, thrust, veh)
+            a = 0.5 * (a0 + a1)
+            x[:, quad.P] += h * x[:, quad.V] + 0.5 * h * h * a
+            x[:, quad.V] += h * a
+        x[:, quad.W] = cmd[:, 1:]
+    return x
+
+
+@dataclass(frozen=True)
+class ExitPoint:
+    """Predicted exit of a transition: the net flown from hover at ``hover_at``.
+
+    Attributes
+    ----------
+    hover_at : (3,) waypoint the rollout starts hovering at, m.
+    targets : (2, 3) the net's target pair of that rollout, m.
+    turn : criterion used (speed for SAME, |acceleration| for OPPOSITE).
+    t_s : rollout time at which the criterion first held (the rollout's end if never), s.
+    p, v, a : (3,) predicted position (m), velocity (m/s), acceleration (m/s^2) there.
+    rollout_s : wall time of the rollout, s.
+    """
+
+    hover_at: np.ndarray
+    targets: np.ndarray
+    turn: Turn
+    t_s: float
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    rollout_s: float
+
+    @property
+    def state(self) -> np.ndarray:
+        """(3, 3) [p; v; a], the MINCO tail."""
+        return np.stack([self.p, self.v, self.a])
+
+
+def predict_exit(
+    policy: Policy,
+    vehicle: quad.Vehicle,
+    sim_params: SimParams,
+    hover_at: np.ndarray,
+    wp1: np.ndarray,
+    wp2: np.ndarray,
+    turn: Turn,
+    params: TransitionParams,
+    yaw: float = 0.0,
+) -> ExitPoint:
+    """Roll the net out from hover at ``hover_at`` towards ``(wp1, wp2)``; find ``p_out``.
+
+    ``p_out`` is the first control instant where the speed exceeds ``v_out`` (``turn`` SAME)
+    or the acceleration magnitude exceeds ``a_out`` (OPPOSITE), paper Sec. II-E. The
+    rollout is one vehicle in :func:`paperlib.sim.simulate` with ``sim_params`` (pass the
+    flight's own, delay included, so the hand-back sees what the net saw in the rollout).
+    """
+    t0 = time.perf_counter()
+    ctrl = WNCNetController(policy, vehicle, wp1, wp2)
+
+    def crossed(t: float, x: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(x[:, quad.V], axis=1) > max(params.v_out_m_s, 0.0) * 1.5
+
+    res = sim.simulate(
+        quad.hover_state(hover_at, yaw),
+        ctrl,
+        vehicle,
+        sim_params,
+        params.rollout_t_max_s,
+        stop=crossed if turn is Turn.SAME else None,
+    )
+    x, thrust = res.x[0], res.thrust[0]
+    acc = model_acceleration(x, thrust, vehicle)
+    if turn is Turn.SAME:
+        hit = np.linalg.norm(x[:, quad.V], axis=1) > params.v_out_m_s
+    else:
+        hit = np.linalg.norm(acc, axis=1) > params.a_out_m_s2
+    k = int(np.argmax(hit)) if hit.any() else len(hit) - 1
+    return ExitPoint(
+        np.asarray(hover_at, dtype=float),
+        np.stack([wp1, wp2]).astype(float),
+        turn,
+        float(res.t[k]),
+        x[k, quad.P].copy(),
+        x[k, quad.V].copy(),
+        acc[k].copy(),
+        time.perf_counter() - t0,
+    )
+
+
+def guess_durations(head: np.ndarray, tail: np.ndarray, via: np.ndarray) -> np.ndarray:
+    """Initial MINCO durations (M,) s: each piece at the mean of its end speeds, +20 %.
+
+    The speed at a via point is guessed as the mean of the head and tail speeds. A guess
+    on the slow side starts L-BFGS inside the feasible set and it converges in a handful
+    of evaluations (what keeps T_p within the 10 ms of the paper).
+    """
+    pts = np.vstack([head[0], np.reshape(via, (-1, 3)), tail[0]])
+    s_a, s_b = float(np.linalg.norm(head[1])), float(np.linalg.norm(tail[1]))
+    s = np.concatenate([[s_a], np.full(len(pts) - 2, 0.5 * (s_a + s_b)), [s_b]])
+    d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    return np.maximum(1.2 * 2.0 * d / np.maximum(s[:-1] + s[1:], 1.0), 0.1)
+
+
+@dataclass
+class TransitionRecord:
+    """One transition phase as flown.
+
+    Attributes
+    ----------
+    via : indices of the waypoints the MINCO segment passes.
+    turn : its classification.
+    t_in : simulation time of the entry, s.
+    t_out : planned simulation time of the hand-back to the net, s.
+    p_in, p_out : (3,) entry state position and the planned exit position, m.
+    v_in : speed at the entry, m/s.
+    tp_s : planning wall time T_p (state estimate + MINCO time optimisation), s.
+    minco : the planned segment.
+    head : (3, 3) its start state [p; v; a].
+    info : the solver statistics of :func:`paperlib.minco.optimize_time`.
+    """
+
+    via: list[int]
+    turn: Turn
+    t_in: float
+    t_out: float
+    p_in: np.ndarray
+    p_out: np.ndarray
+    v_in: float
+    tp_s: float
+    minco: Minco
+    head: np.ndarray
+    info: dict
+
+
+class Mode(Enum):
+    """What flies the vehicle at a control instant."""
+
+    NET = "net"
+    MINCO = "minco"
+
+
+class TransitionController:
+    """WN&CNet flights joined by MINCO transition phases (paper Sec. II-E), one vehicle.
+
+    The track ``W_0 .. W_{K-1}`` (the last one is where the vehicle stops) is flown as net
+    flights towards pairs ``(W_a, W_{a+1})``. After ``W_a`` has been passed, the net
+    decelerates towards ``W_{a+1}``; once the speed drops below ``v_in`` ('same direction'
+    through ``W_{a+1}``, :func:`classify_turn` of ``W_a, W_{a+1}, W_{a+2}``) or the
+    acceleration magnitude below ``a_in`` ('opposite direction'), a minimum-time MINCO
+    segment (:func:`paperlib.minco.optimize_time`) is planned from the current state
+    through ``W_{a+1}`` to the exit state predicted by :func:`predict_exit` (the net's
+    rollout from hover at ``W_{a+1}`` towards ``(W_{a+2}, W_{a+3})``, computed once at
+    construction since the waypoints are known). The segment is tracked by
+    :class:`~paperlib.control.tracking.TrackingController`; at its end the net takes over
+    with ``(W_{a+2}, W_{a+3})``. The last pair is flown by the net alone to hover at
+    ``W_{K-1}``. With an odd ``K`` the flight starts with a MINCO segment from hover
+    through ``W_0`` (so the pairs come out even).
+
+    The delayed observation is predicted forward over ``tracking.delay_s`` with the
+    commands this controller issued (both modes), for the entry test, the MINCO head
+    state and the tracking.
+
+    Parameters
+    ----------
+    policy : net runtime, see :class:`~paperlib.control.wncnet.WNCNetController`.
+    vehicle : vehicle model and limits.
+    waypoints : (K >= 2, 3) waypoints in order, the last one the stop, m, world.
+    sim_params : the flight's simulator settings (control period; the exit rollouts).
+    transition, minco, tracking : parameter sections of ``params.yaml``.
+    start : (3,) hover start position, m (needed only for an odd ``K``).
+
+    Attributes
+    ----------
+    records : list of :class:`TransitionRecord`, one per transition flown.
+    exits : dict ``via-tuple -> ExitPoint`` precomputed predictions.
+    mode : current :class:`Mode`; ``pair`` the net's current target pair index ``a``.
+    log : list of ``(t, mode, a)`` at every mode change.
+    """
+
+    def __init__(
+        self,
+        policy: Policy,
+        vehicle: quad.Vehicle,
+        waypoints: np.ndarray,
+        sim_params: SimParams,
+        transition: TransitionParams,
+        minco: MincoParams,
+        tracking: TrackingParams,
+        start: np.ndarray | None = None,
+    ) -> None:
+        self.wps = np.asarray(waypoints, dtype=float)
+        if self.wps.ndim != 2 or self.wps.shape[1] != 3 or len(self.wps) < 2:
+            raise ValueError(f"waypoints must have shape (K >= 2, 3), got {self.wps.shape}")
+        K = len(self.wps)
+        if K % 2 == 1 and start is None:
+            raise ValueError(f"an odd number of waypoints ({K}) needs the start position")
+        self.policy, self.veh, self.sp = policy, vehicle, sim_params
+        self.tp, self.kp = transition, tracking
+        self.mp = minco.model_copy(
+            update={"max_iter": transition.minco_max_iter, "rho": transition.minco_rho}
+        )
+        self.period = sim_params.control_period_s
+        self.net = WNCNetController(policy, vehicle, self.wps[0], self.wps[1])
+        n = round(tracking.delay_s / self.period) if tracking.predict_delay else 0
+        self._past: deque[np.ndarray] = deque(maxlen=max(n, 1))
+        self._n_pred = n
+        # Transitions pass W_{a+1} for a = first, first + 2, ...; an odd K starts with one
+        # through W_0 (from hover at the start).
+        first = 1 if K % 2 == 0 else 0
+        self.via_points = list(range(first, K - 2, 2))
+        turns = {}
+        for j in self.via_points:
+            prev = self.wps[j - 1] if j > 0 else np.asarray(start, dtype=float)
+            turns[j] = classify_turn(prev, self.wps[j], self.wps[j + 1])
+        self.turns = turns
+        self.exits: dict[int, ExitPoint] = {}
+        for j in self.via_points:
+            self.exits[j] = predict_exit(
+                policy,
+                vehicle,
+                sim_params,
+                self.wps[j],
+                self.wps[j + 1],
+                self.wps[j + 2],
+                turns[j],
+                transition,
+            )
+        self.start = None if start is None else np.asarray(start, dtype=float)
+        self.records: list[TransitionRecord] = []
+        self.log: list[tuple[float, str, int]] = []
+        self.mode = Mode.NET
+        self.pair = 0  # net targets (W_a, W_{a+1})
+        self._passed = False
+        self._t_net = 0.0  # when the net took over
+        self._tracker: TrackingController | None = None
+        self._t_end = np.inf
+        self._next_pair = 0
+        self._started = False
+
+    # ------------------------------------------------------------------ helpers
+    def _estimate(self, obs: np.ndarray) -> np.ndarray:
+        """Current state (1, 13) predicted from the delayed observation."""
+        x = obs[:, : quad.NX]
+        if self._n_pred == 0:
+            return x.copy()
+        cmds = list(self._past)
+        hover = np.array([[self.veh.hover_thrust_N, 0.0, 0.0, 0.0]])
+        cmds = [hover] * (self._n_pred - len(cmds)) + cmds
+        return predict_forward(x, cmds, self.veh, self.period)
+
+    def _begin(self, t: float, xh: np.ndarray, thrust: float, via: list[int]) -> None:
+        """Plan and start the MINCO segment through ``via`` (T_p measured here)."""
+        t0 = time.perf_counter()
+        x = xh[0]
+        head = np.stack([x[quad.P], x[quad.V], model_acceleration(x, thrust, self.veh)])
+        ex = self.exits[via[-1]]
+        traj, info = optimize_time(
+            head,
+            ex.state,
+            self.wps[via],
+            self.veh,
+            self.mp,
+            durations0=guess_durations(head, ex.state, self.wps[via]),
+        )
+        psi = float(quad.quat_yaw(x[quad.Q]))
+        self._tracker = TrackingController(
+            MincoReference(traj, psi, t), self.veh, self.kp, self.period
+        )
+        tp = time.perf_counter() - t0
+        self._t_end = t + traj.total_time
+        self._next_pair = via[-1] + 1
+        self.mode = Mode.MINCO
+        self.records.append(
+            TransitionRecord(
+                list(via),
+                self.turns[via[-1]],
+                t,
+                self._t_end,
+                x[quad.P].copy(),
+                ex.p.copy(),
+                float(np.linalg.norm(x[quad.V])),
+                tp,
+                traj,
+                head,
+                info,
+            )
+        )
+        self.log.append((t, Mode.MINCO.value, via[-1]))
+
+    def _entry_due(self, t: float, xh: np.ndarray, thrust: float) -> bool:
+        a = self.pair
+        if a + 1 not in self.exits or t - self._t_net < self.tp.min_leg_s:
+            return False
+        p, v = xh[0, quad.P], xh[0, quad.V]
+        w1, w2 = self.wps[a], self.wps[a + 1]
+        if not self._passed:
+            near = np.linalg.norm(p - w1) <= self.tp.pass_radius_m
+            self._passed = bool(near and np.dot(p - w1, w2 - w1) >= 0.0)
+            # Fallback: a missed wp_a still ends in the hover at wp_{a+1}.
+            if not self._passed and np.linalg.norm(p - w2) <= self.tp.pass_radius_m:
+                self._passed = np.linalg.norm(v) < 0.5
+            if not self._passed:
+                return False
+        if self.turns[a + 1] is Turn.SAME:
+            return float(np.linalg.norm(v)) < self.tp.v_in_m_s
+        acc = model_acceleration(xh[0], thrust, self.veh)
+        return float(np.linalg.norm(acc)) < self.tp.a_in_m_s2
+
+    # ------------------------------------------------------------------ controller
+    def __call__(self, t: float, obs: np.ndarray) -> np.ndarray:
+        obs = np.atleast_2d(np.asarray(obs, dtype=float))
+        if len(obs) != 1:
+            raise ValueError(f"TransitionController flies one vehicle, got a batch of {len(obs)}")
+        xh = self._estimate(obs)
+        # Thrust now: the last command (thrust follows it), else the observed one.
+        thrust = float(self._past[-1][0, 0]) if self._past else float(obs[0, quad.NX])
+        if not self._started:
+            self._started = True
+            if 0 in self.exits:  # odd K: a MINCO segment from hover through W_0 first
+                self._begin(t, xh, thrust, [0])
+            else:
+                self.log.append((t, Mode.NET.value, 0))
+        if self.mode is Mode.MINCO and t >= self._t_end - 1e-9:
+            self.mode, self.pair, self._passed, self._t_net = Mode.NET, self._next_pair, False, t
+            self.log.append((t, Mode.NET.value, self.pair))
+        if self.mode is Mode.NET and self._entry_due(t, xh, thrust):
+            self._begin(t, xh, thrust, [self.pair + 1])
+        if self.mode is Mode.MINCO:
+            assert self._tracker is not None
+            cmd = self._tracker.command(t, xh)
+        else:
+            self.net.set_targets(self.wps[self.pair], self.wps[self.pair + 1])
+            cmd = self.net(t, obs)
+        if self._n_pred:
+            self._past.append(cmd.copy())
+        return cmd
+
+    @property
+    def tp_s(self) -> np.ndarray:
+        """(n,) transition planning wall times T_p, s."""
+        return np.array([r.tp_s for r in self.records])

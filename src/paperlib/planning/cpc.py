@@ -93,7 +93,7 @@ class CPCPlanner:
         solver = tr.make_solver(
             nlp, self.pp, tag, f"{self.veh}|{self.d_tol}|{self.pp.rk4_substeps}"
         )
-        xl, xu, ul, uu = tr.state_input_bounds(self.veh, N)
+        xl, xu, ul, uu = tr.state_input_bounds(self.veh, N, self.pp.yaw_rate_max_rad_s)
         laml, lamu = np.zeros((M, N + 1)), np.ones((M, N + 1))
         laml[:, 0], lamu[:, -1] = 1.0, 0.0
         lbx = np.concatenate([xl, ul, [0.05], laml.ravel("F"), np.zeros(M * N), np.zeros(M * N)])

@@ -87,7 +87,7 @@ class MultiPhasePlanner:
         solver = tr.make_solver(
             nlp, self.pp, tag, f"{self.veh}|{self.d_tol}|{self.pp.rk4_substeps}"
         )
-        xl, xu, ul, uu = tr.state_input_bounds(self.veh, N)
+        xl, xu, ul, uu = tr.state_input_bounds(self.veh, N, self.pp.yaw_rate_max_rad_s)
         lbx = np.concatenate([xl, ul, np.full(M, 0.02)])
         ubx = np.concatenate([xu, uu, np.full(M, 60.0)])
         built = (solver, lbx, ubx, np.concatenate(lb), np.concatenate(ub))

@@ -101,11 +101,22 @@ def nodes_for_legs(task: Task, pp: PlannerParams) -> tuple[int, ...]:
     return tuple(int(v) for v in np.clip(n, pp.nodes_min, pp.nodes_max))
 
 
-def state_input_bounds(veh: quad.Vehicle, n_nodes: int) -> tuple[np.ndarray, ...]:
-    """Bounds on X (13, n+1) and U (4, n), column-major flattened as in the NLP."""
+def state_input_bounds(
+    veh: quad.Vehicle, n_nodes: int, yaw_rate_max: float = np.inf
+) -> tuple[np.ndarray, ...]:
+    """Bounds on X (13, n+1) and U (4, n), column-major flattened as in the NLP.
+
+    ``yaw_rate_max`` tightens the vehicle's yaw-rate bound. Without a heading
+    constraint the yaw motion of a time-optimal plan only exploits the box-shaped rate
+    and torque bounds (the body diagonal is stronger than the x axis) and differs from
+    task to task for no physical reason; fixing the yaw rate (0) gives the network
+    consistent targets at a cost of well under 1 % in flight time.
+    """
     xl = np.full((quad.NX, n_nodes + 1), -np.inf)
     xu = np.full((quad.NX, n_nodes + 1), np.inf)
-    wmax = np.asarray(veh.omega_max_rad_s)[:, None]
+    wmax = np.asarray(veh.omega_max_rad_s, dtype=float).copy()
+    wmax[2] = min(wmax[2], yaw_rate_max)
+    wmax = wmax[:, None]
     xl[quad.W], xu[quad.W] = -wmax, wmax
     xl[quad.Q], xu[quad.Q] = -1.05, 1.05
     ul = np.tile(veh.u_min[:, None], (1, n_nodes))

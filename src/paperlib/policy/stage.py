@@ -46,6 +46,7 @@ def configs(P: Params) -> tuple[NetConfig, TrainConfig]:
         lr_patience=t.lr_patience,
         patience=t.patience,
         weight_decay=t.weight_decay,
+        input_noise=t.input_noise,
         device=t.device,
         seed=P.seed,
     )

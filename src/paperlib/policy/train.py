@@ -29,6 +29,7 @@ class TrainConfig:
     lr_patience: int = 3  #: epochs without improvement before the LR drops
     patience: int = 10  #: early stop after this many epochs without improvement
     weight_decay: float = 0.0
+    input_noise: float = 0.0  #: std of Gaussian noise added to normalised inputs in training
     device: str = "auto"  #: "auto" (CUDA when present), "cpu" or "cuda"
     seed: int = 0
 
@@ -100,7 +101,10 @@ def train(
         for i in range(0, len(perm), cfg.batch_size):
             idx = perm[i : i + cfg.batch_size]
             opt.zero_grad(set_to_none=True)
-            loss = loss_fn(model.forward_normalised(xtr[idx]), ytr[idx])
+            xb = xtr[idx]
+            if cfg.input_noise > 0:  # robustness to states off the optimal trajectories
+                xb = xb + cfg.input_noise * torch.randn(xb.shape, generator=gen).to(dev)
+            loss = loss_fn(model.forward_normalised(xb), ytr[idx])
             loss.backward()
             opt.step()
             total += float(loss) * len(idx)

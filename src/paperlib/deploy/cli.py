@@ -1,0 +1,95 @@
+"""Command line of the deploy script (``python -m paperlib.deploy``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+from typing import Any
+
+from paperlib import config
+from paperlib.deploy.runner import Deployment
+from paperlib.deploy.settings import load_settings
+from paperlib.deploy.track import load_track
+
+
+def load_policy(model: str | Path):
+    """(NumpyPolicy, checkpoint) from ``models/`` (``wncnet.ckpt`` inside) or a ``.ckpt`` file."""
+    from paperlib.policy.export import NumpyPolicy
+    from paperlib.policy.stage import CHECKPOINT
+    from paperlib.policy.train import load_checkpoint
+
+    path = Path(model)
+    path = path / CHECKPOINT if path.is_dir() else path
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path} (train the net: dvc repro train)")
+    net, ck = load_checkpoint(path)
+    return NumpyPolicy(net), ck
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m paperlib.deploy",
+        description="Fly the trained WN&CNet on a MAVLink vehicle (PX4 offboard / ArduPilot "
+        "GUIDED_NOGPS) through a track; writes a Parquet flight log.",
+    )
+    ap.add_argument("--model", default="models", help="models/ directory or a .ckpt file")
+    ap.add_argument("--track", default="single", help="track7 | single | a track YAML file")
+    ap.add_argument("--params", default="params.yaml", help="vehicle parameters (params.yaml)")
+    ap.add_argument("--settings", default=None, help="deploy settings YAML (any subset of keys)")
+    ap.add_argument("--url", default=None, help="udpin:HOST:PORT, udpout:..., /dev/ttyACM0:921600")
+    ap.add_argument("--autopilot", default=None, choices=["px4", "ardupilot"])
+    ap.add_argument("--rate-hz", type=float, default=None, help="control rate (default 100)")
+    ap.add_argument("--hover-throttle", type=float, default=None, help="throttle at hover, 0..1")
+    ap.add_argument("--max-time", type=float, default=None, help="flight (or dry run) time limit")
+    ap.add_argument("--dry-run", action="store_true", help="run everything, send no commands")
+    ap.add_argument("--log", default="results/flights/deploy.parquet", help="flight log path")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the deploy script; returns the exit code of the run's end reason."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    overrides: dict[str, Any] = {
+        k: v
+        for k, v in {
+            "url": args.url,
+            "autopilot": args.autopilot,
+            "rate_hz": args.rate_hz,
+            "hover_throttle": args.hover_throttle,
+            "max_time_s": args.max_time,
+        }.items()
+        if v is not None
+    }
+    if args.dry_run:
+        overrides["dry_run"] = True
+    try:
+        settings = load_settings(args.settings, **overrides)
+        track = load_track(args.track)
+        vehicle = config.load(args.params).vehicle.to_vehicle()
+        policy, ck = load_policy(args.model)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}")
+        return 2
+    dep = Deployment(
+        settings,
+        policy,
+        vehicle,
+        track,
+        delay_s=float(ck["meta"].get("delay_s", 0.0)),
+        log_path=args.log,
+    )
+    out = dep.run()
+    s = out.summary
+    print(f"{out.reason.name} (exit {out.exit_code}): {out.message}")
+    if "loop_rate_hz" in s:
+        print(
+            f"loop {s['loop_rate_hz']:.1f} Hz, jitter std {s['jitter_std_s'] * 1e3:.2f} ms, "
+            f"p99 {s['jitter_p99_s'] * 1e3:.2f} ms; log {args.log}"
+        )
+    return out.exit_code

@@ -1,0 +1,432 @@
+"""MAVLink deploy script and simulated vehicle (paperlib.deploy), over UDP loopback and a pty.
+
+Flights run in real time (the SITL in a thread), a few seconds each. Measured loop rate,
+jitter and failsafe reaction are printed (``pytest -s tests/test_deploy.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import socket
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from paperlib import config, quad
+from paperlib.deploy import frames
+from paperlib.deploy.failsafe import EndReason, check_state
+from paperlib.deploy.link import open_link
+from paperlib.deploy.runner import Deployment, FlightOutcome
+from paperlib.deploy.settings import DeploySettings, settings_from
+from paperlib.deploy.sitl import SitlConfig, SitlVehicle, pty_pair
+from paperlib.deploy.throttle import ThrottleCurve
+from paperlib.deploy.track import Track, WaypointSwitcher, load_track, parse_track, track_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+P = config.load(ROOT / "params.yaml")
+VEH = P.vehicle.to_vehicle()
+START, WP1, WP2 = np.array([-1.0, 0.0, 1.0]), np.array([0.5, 0.8, 1.4]), np.array([1.5, -0.5, 1.0])
+TASK = Track(START, WP1[None], WP2)
+FAST = {"failsafe_stream_s": 0.3, "connect_timeout_s": 3.0}
+
+
+def hover_policy(x: np.ndarray) -> np.ndarray:
+    """A stand-in net that commands hover: [omega = 0, T = m g]."""
+    return np.tile([0.0, 0.0, 0.0, VEH.hover_thrust_N], (len(x), 1))
+
+
+@pytest.fixture(scope="module")
+def tiny_net(tmp_path_factory):
+    """A small WN&CNet trained on the CPC pairs of one plan of the test task (~5 s).
+
+    It learns that one flight only: it passes wp1 but does not hold the hover at wp2 in
+    closed loop (the real net comes from the train stage).
+    """
+    from paperlib.dataset.pairs import make_pairs
+    from paperlib.planning import Task
+    from paperlib.planning.multiphase import MultiPhasePlanner
+    from paperlib.policy.network import NetConfig
+    from paperlib.policy.train import TrainConfig, save_checkpoint, train
+
+    pp = P.planner.model_copy(update={"codegen": False, "nodes_min": 20, "nodes_max": 20})
+    mp = MultiPhasePlanner(VEH, pp, P.d_tol_m)
+    pairs = make_pairs(mp.plan(Task(START, [WP1, WP2], name="deploy")), VEH, 0.01, 0.03, 0.5)
+    cfg = TrainConfig(
+        epochs=100, batch_size=64, lr=3e-3, lr_patience=100, patience=100, seed=0, device="cpu"
+    )
+    xi, yo = pairs.inputs, pairs.targets
+    res = train(xi, yo, xi, yo, NetConfig(hidden=(32, 32)), cfg, progress=False)
+    path = tmp_path_factory.mktemp("net") / "wncnet.ckpt"
+    save_checkpoint(path, res.model, {"delay_s": 0.03})
+    return path
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def sitl_running(cfg: SitlConfig, conn=None) -> Iterator[SitlVehicle]:
+    sitl = SitlVehicle(cfg, VEH, P.sim, conn=conn)
+    stop = threading.Event()
+    th = threading.Thread(target=sitl.run, args=(stop,), daemon=True)
+    th.start()
+    try:
+        yield sitl
+    finally:
+        stop.set()
+        th.join(5)
+        sitl.conn.close()
+
+
+def fly(
+    policy,
+    settings: DeploySettings | None = None,
+    sitl_cfg: SitlConfig | None = None,
+    track: Track = TASK,
+    log_path: Path | None = None,
+    start: tuple[float, float, float] | None = None,
+    **overrides,
+) -> tuple[FlightOutcome, SitlVehicle]:
+    """Fly ``track`` on a SITL vehicle over UDP loopback; returns (outcome, vehicle)."""
+    port = free_port()
+    s = settings or settings_from({**FAST, **overrides})
+    conn = open_link(f"udpin:127.0.0.1:{port}", s.system_id, s.component_id)  # bind first
+    cfg = sitl_cfg or SitlConfig()
+    start = tuple(track.start) if start is None else start
+    cfg = SitlConfig(**{**cfg.__dict__, "url": f"udpout:127.0.0.1:{port}", "start": start})
+    with sitl_running(cfg) as sitl:
+        dep = Deployment(s, policy, VEH, track, delay_s=0.03, conn=conn, log_path=log_path)
+        out = dep.run()
+    conn.close()
+    return out, sitl
+
+
+def load_net(path: Path):
+    from paperlib.deploy.cli import load_policy
+
+    return load_policy(path)[0]
+
+
+# ------------------------------------------------------------------------ frames
+def test_ned_frd_round_trip_and_known_case() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x = quad.hover_state(rng.uniform(-3, 3, 3), yaw=rng.uniform(-np.pi, np.pi))
+        q = rng.normal(size=4)
+        x[quad.Q] = q / np.linalg.norm(q)
+        x[quad.V], x[quad.W] = rng.normal(size=3), rng.normal(size=3)
+        back = frames.state_from_ned(frames.state_to_ned(x))
+        np.testing.assert_allclose(back, x, atol=1e-12)
+    # Level, facing North, 2 m up, moving North-East at 1 m/s, rolling right (FRD +x).
+    ned = frames.NedState(
+        np.array([1.0, 2.0, -2.0]),
+        np.array([1.0, 1.0, -0.5]),
+        np.array([1.0, 0, 0, 0]),
+        np.array([0.3, 0.2, 0.1]),
+    )
+    x = frames.state_from_ned(ned)
+    np.testing.assert_allclose(x[quad.P], [2.0, 1.0, 2.0])
+    np.testing.assert_allclose(x[quad.V], [1.0, 1.0, 0.5])
+    np.testing.assert_allclose(x[quad.W], [0.3, -0.2, -0.1])
+    assert quad.quat_yaw(x[quad.Q]) == pytest.approx(np.pi / 2)  # North = project +y
+    R = quad.quat_to_rotmat(x[quad.Q])
+    np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-12)  # thrust axis up
+    assert frames.yaw_ned_from_enu(np.pi / 2) == pytest.approx(0.0)
+
+
+# ------------------------------------------------------------------------ throttle
+def test_throttle_curve_is_monotone_and_hits_its_calibration() -> None:
+    c = ThrottleCurve(VEH.hover_thrust_N, 0.6, VEH.thrust_max_N)
+    assert c.throttle(0.0) == pytest.approx(0.0)
+    assert c.throttle(VEH.hover_thrust_N) == pytest.approx(0.6)
+    assert c.throttle(VEH.thrust_max_N) == pytest.approx(1.0)
+    T = np.linspace(0, VEH.thrust_max_N, 500)
+    u = c.throttle(T)
+    assert np.all(np.diff(u) > 0)
+    np.testing.assert_allclose(c.thrust(u), T, atol=1e-9)
+    assert c.throttle(10.0) == pytest.approx(1.0) and c.throttle(-1.0) == 0.0
+    with pytest.raises(ValueError, match="non-monotone"):
+        ThrottleCurve(VEH.hover_thrust_N, 0.95, VEH.thrust_max_N)
+    with pytest.raises(ValueError, match="hover_throttle"):
+        ThrottleCurve(VEH.hover_thrust_N, 1.2, VEH.thrust_max_N)
+
+
+# ------------------------------------------------------------------------ track, checks
+def test_track_file_and_stop_and_go_switcher(tmp_path) -> None:
+    import yaml
+
+    t7 = load_track("track7")
+    f = tmp_path / "t.yaml"
+    f.write_text(yaml.safe_dump(track_dict(t7)))
+    back = load_track(f)
+    np.testing.assert_allclose(back.points, t7.points)
+    with pytest.raises(ValueError, match="unknown keys"):
+        parse_track({"start": [0, 0, 1], "end": [1, 1, 1], "wp": []})
+    sw = WaypointSwitcher(t7, 0.3)
+    np.testing.assert_allclose(sw.targets()[0], t7.waypoints[0])
+    assert not sw.update(t7.waypoints[0] + [0.0, 0.0, 0.5])
+    assert sw.update(t7.waypoints[0] + [0.0, 0.0, 0.2]) and sw.index == 1
+    for wp in t7.waypoints[1:]:
+        sw.update(wp)
+    assert sw.last_pair and np.allclose(sw.targets()[1], t7.end)
+    assert not sw.update(t7.waypoints[-1])  # the last pair is kept
+
+
+def test_state_checks() -> None:
+    s = DeploySettings()
+    x = quad.hover_state([0, 0, 1])
+    assert check_state(x, s) is None
+    bad = x.copy()
+    bad[4] = np.nan
+    assert check_state(bad, s)[0] is EndReason.BAD_STATE
+    fast = x.copy()
+    fast[3] = 20.0
+    assert check_state(fast, s)[0] is EndReason.BAD_STATE
+    out = x.copy()
+    out[0] = 3.5
+    assert check_state(out, s)[0] is EndReason.GEOFENCE
+    with pytest.raises(ValueError, match="unknown deploy settings"):
+        settings_from({"rate": 100})
+
+
+# ------------------------------------------------------------------------ end to end
+def _print(name: str, summary: dict) -> None:
+    keys = (
+        "reason",
+        "loop_rate_hz",
+        "jitter_std_s",
+        "jitter_p99_s",
+        "overruns",
+        "compute_mean_s",
+        "latency_mean_s",
+        "state_age_mean_s",
+        "failsafe_reaction_s",
+        "waypoint_error_m",
+        "fly_time_s",
+    )
+    print(f"\n[{name}] " + json.dumps({k: summary.get(k) for k in keys}, default=str))
+
+
+def test_end_to_end_udp_flight(tiny_net, tmp_path) -> None:
+    out, sitl = fly(load_net(tiny_net), log_path=tmp_path / "f.parquet", max_time_s=6.0)
+    s = out.summary
+    _print("e2e", s)
+    # every message type decoded on both sides
+    for kind in (
+        "HEARTBEAT",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE_QUATERNION",
+        "TIMESYNC",
+        "COMMAND_ACK",
+    ):
+        assert s["messages_received"].get(kind, 0) > 0, kind
+    for kind in ("HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_LONG", "TIMESYNC"):
+        assert sitl.rx[kind] > 0, kind
+    assert sitl.rx["SET_ATTITUDE_TARGET"] > 100
+    df = pd.read_parquet(tmp_path / "f.parquet")
+    assert json.loads((tmp_path / "f.summary.json").read_text())["reason"] == out.reason.name
+    fly_rows = df[df["phase"] == "fly"]
+    assert len(fly_rows) > 50
+    p = fly_rows[["px", "py", "pz"]].to_numpy()
+    d0, d_min = np.linalg.norm(p[0] - WP2), np.min(np.linalg.norm(p - WP2, axis=1))
+    assert d_min < 0.5 * d0  # moved toward the goal
+    assert s["waypoint_error_m"][0] < 0.5  # came near wp1
+    assert 50 < s["loop_rate_hz"] < 120  # loose sanity bound only
+    assert 0.02 < s["latency_mean_s"] < 0.08  # the SITL's 30 ms FIFO, seen through TIMESYNC
+    # the one-flight net passes wp1 but rarely holds wp2: either it completes or a failsafe lands
+    assert out.reason is EndReason.COMPLETED or (out.reason.failsafe and sitl.mode == "land")
+
+
+def test_noise_foreign_system_loss_and_odometry(tiny_net) -> None:
+    cfg = SitlConfig(noise=True, loss_prob=0.05, odometry=True, seed=3)
+    out, sitl = fly(load_net(tiny_net), sitl_cfg=cfg, vehicle_system_id=1, max_time_s=6.0)
+    _print("noise", out.summary)
+    assert out.summary["messages_ignored"] > 20  # the foreign vehicle's messages
+    assert out.summary["messages_received"].get("ODOMETRY", 0) > 100
+    assert "LOCAL_POSITION_NED" not in out.summary["messages_received"]
+    # the foreign vehicle sits far outside the fence: had it been read, the fence trips at once
+    assert out.summary["fly_time_s"] > 1.0
+    assert sitl.rx["SET_ATTITUDE_TARGET"] > 100
+
+
+# ------------------------------------------------------------------------ failsafes
+def test_link_loss_triggers_the_failsafe_within_the_timeout() -> None:
+    out, sitl = fly(hover_policy, sitl_cfg=SitlConfig(mute_after_s=3.0), max_time_s=20.0)
+    _print("link loss", out.summary)
+    assert out.reason is EndReason.STATE_TIMEOUT and out.exit_code == 12
+    s = out.summary
+    assert s["failsafe_reaction_s"] <= DeploySettings().state_timeout_s + 0.1  # + a tick, loaded CI
+    assert sitl.mode == "land"  # NAV_LAND got through (the uplink still works)
+
+
+def test_heartbeat_loss_triggers_the_failsafe() -> None:
+    out, sitl = fly(hover_policy, sitl_cfg=SitlConfig(mute_heartbeat_after_s=3.0), max_time_s=20)
+    assert out.reason is EndReason.HEARTBEAT_TIMEOUT and out.exit_code == 13
+    assert out.summary["failsafe_reaction_s"] <= DeploySettings().heartbeat_timeout_s + 0.1
+    assert sitl.mode == "land"
+
+
+def test_geofence_and_absurd_state_failsafes(tiny_net) -> None:
+    fence = {"geofence_min_m": (-1.5, -0.5, 0.5), "geofence_max_m": (0.0, 1.0, 1.6)}
+    out, sitl = fly(load_net(tiny_net), geofence_margin_m=0.0, max_time_s=5.0, **fence)
+    assert out.reason is EndReason.GEOFENCE and out.exit_code == 14, out.message
+    assert sitl.mode == "land"
+    out, sitl = fly(load_net(tiny_net), max_speed_m_s=0.5, max_time_s=5.0)
+    assert out.reason is EndReason.BAD_STATE and "speed" in out.message
+    assert sitl.mode == "land"
+
+
+def test_controller_exception_and_ctrl_c_land() -> None:
+    def failing(exc: BaseException, after: int):
+        calls = [0]
+
+        def policy(x: np.ndarray) -> np.ndarray:
+            calls[0] += 1
+            if calls[0] > after:
+                raise exc
+            return hover_policy(x)
+
+        return policy
+
+    out, sitl = fly(failing(RuntimeError("boom"), 250), max_time_s=20)
+    assert out.reason is EndReason.CONTROLLER_ERROR and "boom" in out.message
+    assert out.exit_code == 16 and sitl.mode == "land"
+    out, sitl = fly(failing(KeyboardInterrupt(), 250), max_time_s=20)
+    assert out.reason is EndReason.INTERRUPTED and out.exit_code == 130
+    assert sitl.mode == "land" and sitl.armed  # landing, not dropped (motors still on)
+    assert out.summary["messages_sent"]["SET_ATTITUDE_TARGET"] > 250  # safe setpoints streamed
+
+
+def test_no_vehicle_and_start_too_far() -> None:
+    s = settings_from(url=f"udpin:127.0.0.1:{free_port()}", connect_timeout_s=0.5)
+    out = Deployment(s, hover_policy, VEH, TASK).run()
+    assert out.reason is EndReason.NO_VEHICLE and out.exit_code == 10
+    out, sitl = fly(hover_policy, start=(0.5, 0.0, 1.0))
+    assert out.reason is EndReason.PREFLIGHT and sitl.rx["COMMAND_LONG"] == 0
+
+
+def test_dry_run_sends_no_command() -> None:
+    out, sitl = fly(hover_policy, dry_run=True, max_time_s=1.0)
+    assert out.reason is EndReason.DRY_RUN_DONE and out.exit_code == 0
+    assert sitl.rx["SET_ATTITUDE_TARGET"] == 0 and sitl.rx["COMMAND_LONG"] == 0
+    assert sitl.rx["HEARTBEAT"] > 0 and out.summary["n_ticks"] > 50
+    assert not out.log["sent"].any() and out.log["throttle"].notna().sum() > 50
+
+
+def test_faster_simulated_clock() -> None:
+    cfg = SitlConfig(time_scale=2.0)
+    out, sitl = fly(hover_policy, sitl_cfg=cfg, time_scale=2.0, max_time_s=1.0)
+    assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
+    assert 60 < out.summary["loop_rate_hz"] < 120  # per simulated second
+    assert out.summary["run_time_s"] > 2.0  # simulated seconds (about half as many wall seconds)
+
+
+def test_ardupilot_profile() -> None:
+    out, sitl = fly(
+        hover_policy,
+        autopilot="ardupilot",
+        max_time_s=0.5,
+        sitl_cfg=SitlConfig(autopilot="ardupilot"),
+    )
+    assert out.reason is EndReason.MISSION_TIMEOUT  # engaged, hovered 0.5 s, then landed
+    assert any("mode control" in e for _, e in sitl.events) and sitl.mode == "land"
+    out, sitl = fly(
+        hover_policy,
+        autopilot="ardupilot",
+        sitl_cfg=SitlConfig(autopilot="ardupilot", guid_options=0),
+    )
+    assert out.reason is EndReason.PREFLIGHT and "GUID_OPTIONS" in out.message
+
+
+def test_serial_link_over_a_pseudo_terminal() -> None:
+    vehicle_side, device = pty_pair()
+    s = settings_from({**FAST, "url": f"{device}:921600", "max_time_s": 1.0})
+    with sitl_running(SitlConfig(start=tuple(START)), conn=vehicle_side) as sitl:
+        out = Deployment(s, hover_policy, VEH, TASK, delay_s=0.03).run()
+    assert out.summary["messages_received"]["HEARTBEAT"] > 0
+    assert out.summary["messages_received"]["ATTITUDE_QUATERNION"] > 100
+    assert sitl.rx["SET_ATTITUDE_TARGET"] > 100  # the command stream
+    assert any("mode control" in e for _, e in sitl.events)  # handshake: offboard + armed
+    assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
+
+
+def test_cli_dry_run(tiny_net, tmp_path, capsys) -> None:
+    import yaml
+
+    from paperlib.deploy.cli import main
+
+    port = free_port()
+    cfg = SitlConfig(url=f"udpout:127.0.0.1:{port}", start=tuple(START))
+    settings = tmp_path / "deploy.yaml"
+    settings.write_text("failsafe_stream_s: 0.2\nconnect_timeout_s: 3.0\n")
+    track = tmp_path / "track.yaml"
+    track.write_text(json.dumps(track_dict(TASK)))  # JSON is YAML
+    params = tmp_path / "params.yaml"  # the parameters this module loaded, frozen
+    params.write_text(yaml.safe_dump(P.model_dump(mode="json")))
+    with sitl_running(cfg):
+        code = main(
+            [
+                "--model",
+                str(tiny_net),
+                "--track",
+                str(track),
+                "--params",
+                str(params),
+                "--settings",
+                str(settings),
+                "--url",
+                f"udpin:127.0.0.1:{port}",
+                "--dry-run",
+                "--max-time",
+                "0.5",
+                "--log",
+                str(tmp_path / "d.parquet"),
+            ]
+        )
+    assert code == 0 and (tmp_path / "d.parquet").is_file(), capsys.readouterr().out
+
+
+NEEDS_NET = pytest.mark.skipif(
+    not (ROOT / "models" / "wncnet.ckpt").is_file(),
+    reason="needs the trained net models/wncnet.ckpt (dvc repro train)",
+)
+
+
+@NEEDS_NET
+def test_two_waypoint_flight_with_the_trained_net() -> None:
+    """Over MAVLink the trained net flies as it does in paperlib.sim (same net, same task)."""
+    from paperlib.evaluation.metrics import fly_two_waypoint
+
+    policy = load_net(ROOT / "models")
+    _, ref, _ = fly_two_waypoint(policy, START[None], WP1[None], WP2[None], VEH, P.sim, 8.0)
+    if not np.isfinite(ref.tf_s[0]):
+        pytest.skip(
+            f"the trained net does not fly this task in paperlib.sim either (wp1 error "
+            f"{ref.wp1_err_m[0]:.2f} m, never arrives): a net issue, not a deploy one"
+        )
+    out, _ = fly(policy, max_time_s=10.0)
+    _print("trained e2e", out.summary)
+    assert out.reason is EndReason.COMPLETED, out.message
+    assert abs(out.summary["waypoint_error_m"][0] - ref.wp1_err_m[0]) < 0.15
+
+
+@NEEDS_NET
+@pytest.mark.skip(reason="7 waypoints within 0.3 m need the MINCO transition (another issue)")
+def test_track7_with_the_trained_net() -> None:
+    t7 = load_track("track7")
+    out, _ = fly(
+        load_net(ROOT / "models"),
+        track=t7,
+        max_time_s=30.0,
+    )
+    _print("track7", out.summary)
+    assert out.reason is EndReason.COMPLETED
+    assert max(out.summary["waypoint_error_m"]) < 0.3
