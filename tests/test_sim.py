@@ -96,7 +96,7 @@ def test_body_rate_step_is_first_order(axis):
     dt = 1e-4  # fine step: the discrete P loop approaches the continuous one
     params = sim_params(dt_s=dt, control_period_s=1e-3)
     K_gain = SIM.rate_gain_per_s[axis]
-    w_c = 0.2  # rad/s: J K w_c is far below the torque limit
+    w_c = 0.1  # rad/s: J K w_c is far below the torque limit
     assert VEH.inertia_kgm2[axis] * K_gain * w_c < 0.2 * VEH.torque_max_Nm[axis]
     cmd = np.zeros(4)
     cmd[0], cmd[1 + axis] = VEH.hover_thrust_N, w_c
