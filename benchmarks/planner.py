@@ -65,6 +65,7 @@ def main() -> None:
     ap.add_argument("--min-leg", type=float, default=1.0, help="minimum leg length, m")
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: one per core)")
     ap.add_argument("--out", default="results")
+    ap.add_argument("--note", default="", help="free text stored with the results (machine load)")
     a = ap.parse_args()
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
@@ -123,7 +124,8 @@ def main() -> None:
     cpc7 = cpc.plan(task7, warm_start=fast7, strict=False)
     cpc7_s = time.perf_counter() - t0
 
-    mean_tf = float("nan")
+    mean_tf = None  # with --n-mean 0: see cpc_tN_mean_s in results/metrics/sim_compare.json
+    n_mean_ok = 0
     if a.n_mean:
         from distributed import Client, LocalCluster
 
@@ -137,6 +139,7 @@ def main() -> None:
 
     metrics = {
         "machine": machine(),
+        "load_note": a.note,
         "n_fast": a.n_fast,
         "fast_median_s": float(df.fast_wall_s.median()),
         "fast_p90_s": float(df.fast_wall_s.quantile(0.9)),
@@ -163,7 +166,7 @@ def main() -> None:
         "paper_track7_cpc_tf_s": PAPER_TRACK7["cpc"]["tf_s"],
         "tasks_mean_tf_s": mean_tf,
         "n_mean": a.n_mean,
-        "n_mean_solved": n_mean_ok if a.n_mean else 0,
+        "n_mean_solved": n_mean_ok,
         "paper_tasks_mean_tf_s": PAPER_TASKS_MEAN_TF_S,
     }
     out = Path(a.out)
