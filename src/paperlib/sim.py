@@ -72,6 +72,15 @@ class SimResult:
         return self.x[..., quad.P]
 
 
+def rate_loop_torque(
+    w_c: np.ndarray, w: np.ndarray, vehicle: quad.Vehicle, sim: SimParams
+) -> np.ndarray:
+    """Body-rate P loop (paper Sec. III-B): ``tau = J K (omega_c - omega)``, clipped (..., 3)."""
+    JK = np.asarray(vehicle.inertia_kgm2) * np.asarray(sim.rate_gain_per_s)
+    tau_max = np.asarray(vehicle.torque_max_Nm)
+    return np.clip(JK * (w_c - w), -tau_max, tau_max)
+
+
 def _steps(value: float, dt: float, name: str) -> int:
     n = round(value / dt)
     if abs(value / dt - n) > 1e-6:  # same criterion as config.SimParams
@@ -123,9 +132,6 @@ def simulate(
     if not np.all(np.isfinite(thrust)):
         raise ValueError(f"thrust0 must be finite, got {T0}")
 
-    J = np.asarray(vehicle.inertia_kgm2)
-    JK = J * np.asarray(sim.rate_gain_per_s)
-    tau_max = np.asarray(vehicle.torque_max_Nm)
     w_max = np.asarray(vehicle.omega_max_rad_s)
     lag = np.exp(-dt / sim.thrust_tau_s) if sim.thrust_tau_s > 0 else 0.0
     # Mean of T over one step, as a fraction of the start-of-step gap to the command.
@@ -161,7 +167,7 @@ def simulate(
         for i in range(n_sub):
             if i > 0:
                 history.append(observe())
-            tau = np.clip(JK * (w_c - x[:, quad.W]), -tau_max, tau_max)
+            tau = rate_loop_torque(w_c, x[:, quad.W], vehicle, sim)
             T_step = T_c + (thrust - T_c) * lag_mean
             x = quad.rk4_numpy(x, np.concatenate([T_step[:, None], tau], axis=1), dt, vehicle)
             x[:, quad.Q] /= np.linalg.norm(x[:, quad.Q], axis=1, keepdims=True)

@@ -38,6 +38,7 @@ from paperlib.deploy import frames
 from paperlib.deploy.autopilot import PROFILES, px4_custom_mode
 from paperlib.deploy.link import Clock, TermiosSerial, drain, mavlink, open_link
 from paperlib.deploy.throttle import ThrottleCurve
+from paperlib.sim import rate_loop_torque
 
 log = logging.getLogger(__name__)
 SPOOF_SYSTEM_ID = 42  #: system id of the foreign vehicle of ``noise=True``
@@ -100,8 +101,6 @@ class SitlVehicle:
         self.events: list[tuple[float, str]] = []
         self._next_hb = self._next_state = self._next_noise = 0.0
         self._spoof = mavlink.MAVLink(self.conn, srcSystem=SPOOF_SYSTEM_ID, srcComponent=1)
-        J = np.asarray(vehicle.inertia_kgm2)
-        self._JK = J * np.asarray(sim.rate_gain_per_s)
 
     # ------------------------------------------------------------------ dynamics
     @property
@@ -144,8 +143,7 @@ class SitlVehicle:
             self._set_mode("land", "setpoint stream lost: failsafe LAND")
         T_c, w_c = self._command()
         w_c = np.clip(w_c, -np.asarray(self.veh.omega_max_rad_s), self.veh.omega_max_rad_s)
-        tau_max = np.asarray(self.veh.torque_max_Nm)
-        tau = np.clip(self._JK * (w_c - self.x[quad.W]), -tau_max, tau_max)
+        tau = rate_loop_torque(w_c, self.x[quad.W], self.veh, self.sim)
         self.thrust = float(np.clip(T_c, self.veh.thrust_min_N, self.veh.thrust_max_N))
         x = quad.rk4_numpy(self.x, np.concatenate([[self.thrust], tau]), dt, self.veh)
         x[quad.Q] /= np.linalg.norm(x[quad.Q])
