@@ -169,3 +169,50 @@ stages:
     plots:
       - results/figures/multi_waypoint.png:
           cache: false
+  heading:
+    cmd: >-
+      papermill notebooks/06_heading.ipynb results/notebooks/06_heading.ipynb -k python3
+      -p params_path params.yaml -p heading_dir data/heading -p results_dir results
+    deps:
+      - notebooks/06_heading.ipynb
+      - src/paperlib/dataset
+      - src/paperlib/planning
+      - src/paperlib/policy
+      - src/paperlib/evaluation
+      - src/paperlib/control
+      - src/paperlib/sim.py
+      - src/paperlib/quad.py
+      - src/paperlib/config.py
+    params:
+      - seed
+      - d_tol_m
+      - vehicle
+      - box
+      - planner
+      - sim
+      - dataset
+      - train
+      - heading
+    outs:
+      - data/heading:
+          persist: true  # resume: finished dataset and benchmark shards that verify are kept
+      - results/notebooks/06_heading.ipynb:
+          cache: false
+      - results/tables/heading.md:
+          cache: false
+      - results/tables/heading.csv:
+          cache: false
+      - results/tables/heading_tasks.csv:
+          cache: false
+      - results/tables/heading_train_history.csv:
+          cache: false
+    metrics:
+      - results/metrics/heading.json:
+          cache: false
+      - results/metrics/heading_train.json:
+          cache: false
+    plots:
+      - results/figures/heading.png:
+          cache: false
+      - results/figures/heading_train_loss.png:
+          cache: false

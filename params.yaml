@@ -40,7 +40,7 @@ planner:                        # time-optimal planner (CasADi + IPOPT)
   validate_tol_m: 0.02          # max position error when the solution is re-integrated finely
 
 dataset:                        # CPC dataset and state-control pairs (paper Sec. II-C, eqs. 6-7)
-  n_tasks: 1500                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
+  n_tasks: 2500                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
   min_leg_m: 1.0                # both legs at least this long (tasks are resampled until they are), m
   shard_size: 20                # task indices per shard: one Dask task and one Parquet shard each
   n_workers: 0                  # local Dask worker processes (1 thread each); 0 = one per CPU core
@@ -48,6 +48,7 @@ dataset:                        # CPC dataset and state-control pairs (paper Sec
   delay_s: 0.03                 # observation delay d of the pairs (whole multiple of sim.control_period_s), s
   hover_tail_s: 0.3             # hover at wp2 appended after t_f to the pairs, s
   val_fraction: 0.1             # share of trajectories (never pairs) held out for validation
+  heading_range_deg: 0.0        # desired headings at wp1/wp2 uniform in +-this (0: free heading, paper default)
 
 train:                          # WN&CNet (paper Sec. II-D; widths not given there, G&CNet-like)
   hidden: [128, 128, 128]       # hidden layer widths
@@ -60,6 +61,7 @@ train:                          # WN&CNet (paper Sec. II-D; widths not given the
   patience: 10                  # early stop after this many epochs without improvement
   weight_decay: 0.0             # Adam weight decay
   input_noise: 0.02             # std of Gaussian noise on normalised inputs (robustness off the plans)
+  symmetry_augment: true        # each pair under one of its 8 x-y symmetries, drawn per epoch (README)
   device: auto                  # auto (CUDA when present) | cpu | cuda
 
 sim_compare:                    # held-out benchmark (paper Sec. III-B)
@@ -116,3 +118,20 @@ multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C,
   flower_t_max_s: 40.0          # time limit of the flower flight, s
   pass_check_m: 0.3             # a waypoint counts as passed within this distance (E_max check, flower), m
   flower_min_speed_m_s: 0.5     # 'no hover': the speed from the first to the last petal point stays above this, m/s
+
+heading:                        # WN&CNets with heading constraints (paper Sec. III-E, eq. cpc:yaw)
+  n_tasks: 1000                 # heading-constrained dataset tasks (same generator, own folder)
+  heading_range_deg: 90.0       # desired headings at wp1 and wp2 uniform in +-this, deg
+  yaw_rate_max_rad_s: 3.0       # planner's yaw-rate bound for these tasks (the vehicle's), rad/s
+  nodes_step: 20                # node counts rounded up to this (fewer solvers to compile)
+  eval_n_tasks: 200             # held-out heading tasks, planned and flown
+  task_seed: 78                 # seed of the held-out tasks
+  t_max_s: 8.0                  # a flight not arrived by then has failed, s
+  settle_s: 1.0                 # the final heading is read this long after the arrival, s
+  success_wp1_radius_m: 0.3     # success: arrives and passes wp1 within this distance, m
+  success_wp1_heading_deg: 20.0 # ... with the heading at wp1 within this, deg
+  success_wp2_heading_deg: 10.0 # ... and the final heading within this, deg
+  paper_start_m: [-2.0, -1.5, 1.0]   # the flight of paper Fig. exp5 (positions not given there: ours)
+  paper_wp1_m: [0.0, 1.0, 1.4]
+  paper_wp2_m: [2.0, -1.0, 1.0]
+  paper_headings_deg: [-60.0, 0.0]   # heading at wp1 and at the final hover (paper), deg

@@ -31,6 +31,7 @@ from paperlib.dataset import (
     split_tasks,
     trajectories,
 )
+from paperlib.dataset.headings import with_headings
 from paperlib.dataset.pairs import delay_steps, states_at
 from paperlib.dataset.report import write_report
 from paperlib.dataset.store import ShardError, read_shard, shard_dir
@@ -111,6 +112,18 @@ def test_tasks_in_box_with_long_legs():
         t.check_in_box(box.min_m, box.max_m)
         assert np.all(t.leg_lengths >= 2.5)
         assert t.end_hover and t.start_yaw == 0.0 and t.waypoints.shape == (2, 3)
+
+
+def test_heading_tasks_keep_positions_and_draw_headings_apart(P):
+    t = sample_task(P.seed, 4, P.box, 1.0)
+    h = with_headings(t, P.seed, 4, 90.0)
+    np.testing.assert_array_equal(h.points, t.points)  # same positions as the plain task
+    assert t.headings is None and h.headings.shape == (2,)
+    assert np.all(np.abs(h.headings) <= np.pi / 2)
+    np.testing.assert_array_equal(h.headings, with_headings(t, P.seed, 4, 90.0).headings)
+    assert not np.array_equal(h.headings, with_headings(t, P.seed, 5, 90.0).headings)
+    hp = P.model_copy(update={"dataset": P.dataset.model_copy(update={"heading_range_deg": 90.0})})
+    assert fingerprint(hp) != fingerprint(P)
 
 
 def test_unreachable_min_leg_is_a_clear_error(P):

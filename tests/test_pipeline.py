@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 
 import nbformat
+import numpy as np
+import pandas as pd
 import papermill
 import pytest
 import yaml
@@ -28,11 +30,12 @@ TINY = {
         "flower_t_max_s": 2.0,
     },
     "transition": {"rollout_t_max_s": 0.5},
+    "heading": {"n_tasks": 6, "eval_n_tasks": 3, "t_max_s": 3.0, "settle_s": 0.2},
 }
 
 
 def test_notebooks_are_thin() -> None:
-    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05"]
+    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05", "06"]
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
@@ -53,6 +56,7 @@ def tiny_run(tmp_path_factory) -> Path:
         "data_dir": str(tmp / "data" / "cpc_dataset"),
         "pairs_dir": str(tmp / "data" / "cpc_dataset" / "pairs"),
         "bench_dir": str(tmp / "data" / "sim_compare"),
+        "heading_dir": str(tmp / "data" / "heading"),
         "model_dir": str(tmp / "models"),
         "results_dir": str(tmp / "results"),
     }
@@ -100,6 +104,17 @@ def tiny_run(tmp_path_factory) -> Path:
         ),
         ("delay_sweep", ["delays_s", "net_tf_s", "cpc_tf_s", "trained_delay_s"]),
         (
+            "heading",
+            [
+                "n_tasks",
+                "cpc_tf_mean_s",
+                "net_tf_mean_s",
+                "wp1_heading_err_deg_mean",
+                "wp2_heading_err_deg_mean",
+                "success_rate",
+            ],
+        ),
+        (
             "multi_waypoint",
             [
                 "cpc_tf_s",
@@ -135,6 +150,14 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     mw = json.loads((res / "metrics" / "multi_waypoint.json").read_text())
     assert len(mw["moving_emax_m"]) == 4 and mw["cpc_tf_s"] is None  # CPC skipped
     assert "| method" in (res / "tables" / "multi_waypoint.md").read_text()
-    for fig in ("cpc_dataset", "train_loss", "sim_compare", "delay_sweep", "multi_waypoint"):
+    hd = json.loads((res / "metrics" / "heading.json").read_text())
+    assert hd["dataset_n_tasks"] == 6 and hd["n_tasks"] + hd["n_planned_failed"] == 3
+    assert hd["cpc_wp1_heading_err_deg_mean"] <= np.degrees(0.2) + 1e-6  # within d_tol
+    names = pd.read_parquet(tiny_run / "data" / "heading" / "dataset" / "pairs" / "val.parquet")
+    assert "in_dpsi_wp1" in names and "in_yaw" not in names
+    for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):
+        assert (tiny_run / "data" / "heading" / "model" / f).stat().st_size > 0
+    figs = ("cpc_dataset", "train_loss", "sim_compare", "delay_sweep", "multi_waypoint", "heading")
+    for fig in figs:
         assert (res / "figures" / f"{fig}.png").stat().st_size > 1000
     assert "| metric" in (res / "tables" / "sim_compare.md").read_text()

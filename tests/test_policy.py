@@ -13,7 +13,7 @@ from paperlib.control.wncnet import WNCNetController
 from paperlib.dataset.pairs import make_pairs
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
-from paperlib.policy import INPUT_NAMES, network_input
+from paperlib.policy import HEADING_INPUT_NAMES, INPUT_NAMES, network_input
 from paperlib.policy.export import (
     NumpyPolicy,
     OnnxPolicy,
@@ -131,3 +131,55 @@ def test_controller_clips_to_vehicle_limits() -> None:
     np.testing.assert_allclose(
         cmd[0], [VEH.thrust_max_N, *np.multiply([1, -1, 1], VEH.omega_max_rad_s)]
     )
+
+
+def test_heading_layout_replaces_yaw_by_wrapped_heading_errors() -> None:
+    x = quad.hover_state([0.3, -0.2, 1.1], yaw=3.0)
+    wp1, wp2 = np.array([1.5, 0.8, 1.4]), np.array([2.5, -0.5, 1.0])
+    plain = network_input(x, np.array(2.0), wp1, wp2)
+    hd = network_input(x, np.array(2.0), wp1, wp2, np.array([-3.0, 0.5]))
+    assert hd.shape == (len(HEADING_INPUT_NAMES),) == (14,)
+    np.testing.assert_allclose(hd[:11], plain[:11])
+    # -3 - 3 = -6 rad wraps to 2 pi - 6; 0.5 - 3 = -2.5 needs no wrap
+    np.testing.assert_allclose(hd[11:13], [2 * np.pi - 6.0, -2.5], atol=1e-12)
+    assert hd[13] == 2.0
+
+
+def test_heading_net_checkpoint_and_controller(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    xi = rng.normal(size=(256, 14)).astype(np.float32)
+    yo = rng.normal(size=(256, 4)).astype(np.float32)
+    cfg = TrainConfig(epochs=2, batch_size=64, device="cpu")
+    res = train(xi, yo, xi, yo, NetConfig(hidden=(8,), n_in=14), cfg, progress=False)
+    save_checkpoint(tmp_path / "h.ckpt", res.model, {})
+    export_onnx(res.model, tmp_path / "h.onnx")
+    back, ck = load_checkpoint(tmp_path / "h.ckpt")
+    assert tuple(ck["inputs"]) == HEADING_INPUT_NAMES and back.cfg.n_in == 14
+    np.testing.assert_allclose(
+        OnnxPolicy(tmp_path / "h.onnx")(xi[:5]), NumpyPolicy(back)(xi[:5]), atol=1e-5
+    )
+    with pytest.raises(ValueError, match="must have shape"):  # a 13-input set for a 14-input net
+        train(xi[:, :13], yo, xi[:, :13], yo, NetConfig(hidden=(8,), n_in=14), cfg, False)
+    seen = []
+
+    def policy(x: np.ndarray) -> np.ndarray:
+        seen.append(x.copy())
+        return NumpyPolicy(back)(x)
+
+    x = quad.hover_state([0.0, 0.0, 1.0], yaw=0.2)
+    ctrl = WNCNetController(policy, VEH, np.ones(3), np.zeros(3), headings=np.array([-1.0, 0.0]))
+    ctrl(0.0, np.concatenate([x, [1.9]])[None])
+    np.testing.assert_allclose(seen[0][0, 11:13], [-1.2, -0.2], atol=1e-12)
+
+
+def test_heading_pairs_carry_the_task_headings() -> None:
+    pp = P.planner.model_copy(
+        update={"codegen": False, "nodes_min": 20, "nodes_max": 20, "yaw_rate_max_rad_s": 3.0}
+    )
+    task = Task([0, 0, 1], [[1.5, 0.8, 1.4], [2.5, -0.5, 1.0]], headings=[-1.0, 0.5], name="h")
+    tr = MultiPhasePlanner(VEH, pp, P.d_tol_m).plan(task)
+    pr = make_pairs(tr, VEH, 0.01, 0.03, 0.2)
+    assert pr.inputs.shape[1] == 14
+    # Hover tail: at wp2 with the desired final heading (the planner's end constraint).
+    np.testing.assert_allclose(pr.inputs[-1, 11:13], [-1.5, 0.0], atol=1e-4)
+    assert np.degrees(np.abs(pr.inputs[0, 12])) == pytest.approx(np.degrees(0.5), abs=1e-6)

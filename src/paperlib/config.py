@@ -132,6 +132,8 @@ class DatasetParams(_Section):
     delay_s: NonNegFloat  #: observation delay d of the pairs, s (whole multiple of the period)
     hover_tail_s: NonNegFloat  #: hover appended after t_f so the net learns to hold it, s
     val_fraction: Annotated[float, Field(ge=0, lt=1)]  #: share of trajectories for validation
+    #: desired headings at wp1 and wp2 uniform in +-this (paper eq. cpc:yaw); 0: none, deg
+    heading_range_deg: Annotated[float, Field(ge=0, le=180), Strict()]
 
 
 class TrainParams(_Section):
@@ -147,6 +149,7 @@ class TrainParams(_Section):
     patience: Annotated[int, Field(ge=1)]  #: early stop after this many epochs without gain
     weight_decay: NonNegFloat
     input_noise: NonNegFloat  #: std of noise on normalised inputs during training
+    symmetry_augment: bool  #: train on all 8 x-y symmetries of each pair (policy.symmetry)
     device: Literal["auto", "cpu", "cuda"]  #: "auto": CUDA when present
 
 
@@ -223,6 +226,26 @@ class MultiWaypointParams(_Section):
     flower_min_speed_m_s: PosFloat  #: 'no hover': speed from first to last petal stays above, m/s
 
 
+class HeadingParams(_Section):
+    """The ``heading`` stage: WN&CNets with heading constraints (paper Sec. III-E)."""
+
+    n_tasks: Annotated[int, Field(ge=1)]  #: heading-constrained dataset tasks
+    heading_range_deg: Annotated[float, Field(gt=0, le=180), Strict()]  #: headings in +-this
+    yaw_rate_max_rad_s: NonNegFloat  #: planner's yaw-rate bound for these tasks (<= vehicle's)
+    nodes_step: Annotated[int, Field(ge=1)]  #: node-count rounding for these tasks (solvers)
+    eval_n_tasks: Annotated[int, Field(ge=1)]  #: held-out heading tasks, planned and flown
+    task_seed: Annotated[int, Field(ge=0)]  #: seed of the held-out tasks (not the dataset's)
+    t_max_s: PosFloat  #: a flight not arrived by then has failed, s
+    settle_s: PosFloat  #: the final heading is read this long after the arrival, s
+    success_wp1_radius_m: PosFloat  #: success: arrive and pass wp1 within this distance, m
+    success_wp1_heading_deg: PosFloat  #: ... with the wp1 heading error below this, deg
+    success_wp2_heading_deg: PosFloat  #: ... and the final heading error below this, deg
+    paper_start_m: Vec3  #: the paper's flight (Fig. exp5): start, m
+    paper_wp1_m: Vec3  #: first waypoint, passed with heading paper_headings_deg[0], m
+    paper_wp2_m: Vec3  #: final waypoint, hover with heading paper_headings_deg[1], m
+    paper_headings_deg: tuple[Float, Float]  #: desired headings (paper: -60 and 0), deg
+
+
 class Params(_Section):
     """The whole ``params.yaml``."""
 
@@ -240,6 +263,7 @@ class Params(_Section):
     tracking: TrackingParams
     transition: TransitionParams
     multi_waypoint: MultiWaypointParams
+    heading: HeadingParams
 
     @model_validator(mode="after")
     def _pair_delay(self) -> Params:

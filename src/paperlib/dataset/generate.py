@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 
 from paperlib.config import Params
 from paperlib.dataset import store
+from paperlib.dataset.headings import with_headings
 from paperlib.dataset.tasks import sample_task
 from paperlib.planning.multiphase import MultiPhasePlanner
 
@@ -68,7 +69,8 @@ def fingerprint(P: Params) -> str:
     """Hash of everything a shard's content depends on (parameters and the planner's code).
 
     ``n_tasks`` and the cluster settings are left out: raising ``n_tasks`` keeps every
-    finished shard, and the data do not depend on the workers.
+    finished shard, and the data do not depend on the workers. The heading range and the
+    heading sampler's code enter only for heading-constrained datasets.
     """
     keep = {
         "seed": P.seed,
@@ -79,9 +81,13 @@ def fingerprint(P: Params) -> str:
         "min_leg_m": P.dataset.min_leg_m,
         "shard_size": P.dataset.shard_size,
     }
+    sources = _SOURCES
+    if P.dataset.heading_range_deg > 0:
+        keep["heading_range_deg"] = P.dataset.heading_range_deg
+        sources = (*_SOURCES, "dataset/headings.py")
     h = hashlib.sha256(json.dumps(keep, sort_keys=True).encode())
     root = Path(__file__).resolve().parents[1]
-    for pattern in _SOURCES:
+    for pattern in sources:
         for f in sorted(root.glob(pattern)):
             h.update(f.read_bytes())
     return h.hexdigest()[:16]
@@ -109,6 +115,8 @@ def solve_shard(P: Params, task_ids: list[int]) -> dict[str, pd.DataFrame]:
     parts: dict[str, list[pd.DataFrame]] = {n: [] for n in store.TABLES}
     for i in task_ids:
         task = sample_task(P.seed, i, P.box, P.dataset.min_leg_m)
+        if P.dataset.heading_range_deg > 0:
+            task = with_headings(task, P.seed, i, P.dataset.heading_range_deg)
         t0 = time.perf_counter()
         try:
             traj = planner.plan(task, strict=False)

@@ -24,12 +24,18 @@ import pandas as pd
 from paperlib import quad
 from paperlib.config import Params
 from paperlib.dataset import store
+from paperlib.dataset.headings import attach
 from paperlib.dataset.tasks import split_tasks
 from paperlib.planning import Trajectory
-from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, network_input, network_target
+from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, input_names, network_input, network_target
 
 IN_COLS: tuple[str, ...] = tuple(f"in_{n}" for n in INPUT_NAMES)
 OUT_COLS: tuple[str, ...] = tuple(f"out_{n}" for n in OUTPUT_NAMES)
+
+
+def in_cols(heading: bool) -> tuple[str, ...]:
+    """Input columns of a pairs file: :data:`IN_COLS`, or those of the heading layout."""
+    return tuple(f"in_{n}" for n in input_names(heading))
 
 
 @dataclass(frozen=True)
@@ -39,7 +45,8 @@ class Pairs:
     Attributes
     ----------
     t : (S,) controller times, s.
-    inputs : (S, 13) network inputs (layout :data:`paperlib.policy.INPUT_NAMES`).
+    inputs : (S, 13) network inputs (layout :data:`paperlib.policy.INPUT_NAMES`), or
+        (S, 14) for a task with headings (:data:`paperlib.policy.HEADING_INPUT_NAMES`).
     targets : (S, 4) network targets (layout :data:`paperlib.policy.OUTPUT_NAMES`).
     """
 
@@ -106,7 +113,9 @@ def make_pairs(
     x_in, T_in = states_at(traj, (j - d) * period_s, veh)
     x_out, T_out = states_at(traj, (j + 1) * period_s, veh)
     wp1, wp2 = traj.task.waypoints[0], traj.task.waypoints[-1]
-    return Pairs(t, network_input(x_in, T_in, wp1, wp2), network_target(x_out, T_out))
+    hd = traj.task.headings
+    inputs = network_input(x_in, T_in, wp1, wp2, None if hd is None else hd[[0, -1]])
+    return Pairs(t, inputs, network_target(x_out, T_out))
 
 
 @dataclass(frozen=True)
@@ -121,8 +130,9 @@ class PairsResult:
 
 
 def pairs_frame(task: int, pairs: Pairs) -> pd.DataFrame:
-    """One trajectory's pairs as rows: ``task``, ``t_s``, :data:`IN_COLS`, :data:`OUT_COLS`."""
-    df = pd.DataFrame(np.hstack([pairs.inputs, pairs.targets]), columns=[*IN_COLS, *OUT_COLS])
+    """One trajectory's pairs as rows: ``task``, ``t_s``, :func:`in_cols`, :data:`OUT_COLS`."""
+    cols = [*in_cols(pairs.inputs.shape[1] != len(IN_COLS)), *OUT_COLS]
+    df = pd.DataFrame(np.hstack([pairs.inputs, pairs.targets]), columns=cols)
     df.insert(0, "t_s", pairs.t)
     df.insert(0, "task", np.full(len(pairs.t), task, dtype=np.int64))
     return df
@@ -138,8 +148,9 @@ def build_pairs(P: Params, data_dir: str | Path) -> PairsResult:
     ds = store.read_dataset(data_dir)
     veh = P.vehicle.to_vehicle()
     is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
+    heading = P.dataset.heading_range_deg > 0
     frames: dict[str, list[pd.DataFrame]] = {"train": [], "val": []}
-    for i, traj in store.trajectories(ds).items():
+    for i, traj in attach(store.trajectories(ds), P).items():
         pairs = make_pairs(
             traj, veh, P.sim.control_period_s, P.dataset.delay_s, P.dataset.hover_tail_s
         )
@@ -148,8 +159,8 @@ def build_pairs(P: Params, data_dir: str | Path) -> PairsResult:
     out.mkdir(parents=True, exist_ok=True)
     paths, counts = {}, {}
     for name, parts in frames.items():
-        df = pd.concat(parts, ignore_index=True) if parts else pairs_frame(0, _no_pairs())
-        cols = [*IN_COLS, *OUT_COLS]
+        df = pd.concat(parts, ignore_index=True) if parts else pairs_frame(0, _no_pairs(heading))
+        cols = [*in_cols(heading), *OUT_COLS]
         df[cols] = df[cols].astype(np.float32)
         path = out / f"{name}.parquet"
         tmp = path.with_suffix(f".{os.getpid()}.part")
@@ -160,5 +171,5 @@ def build_pairs(P: Params, data_dir: str | Path) -> PairsResult:
     return PairsResult(paths["train"], paths["val"], counts["train"], counts["val"], val_tasks)
 
 
-def _no_pairs() -> Pairs:
-    return Pairs(np.zeros(0), np.zeros((0, len(IN_COLS))), np.zeros((0, len(OUT_COLS))))
+def _no_pairs(heading: bool) -> Pairs:
+    return Pairs(np.zeros(0), np.zeros((0, len(in_cols(heading)))), np.zeros((0, len(OUT_COLS))))

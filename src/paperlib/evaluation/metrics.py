@@ -75,15 +75,17 @@ def fly_two_waypoint(
     sp: SimParams,
     t_max: float,
     settle_s: float = 0.3,
+    headings: np.ndarray | None = None,
 ) -> tuple[sim.SimResult, FlightMetrics, WNCNetController]:
     """Fly a batch of two-waypoint tasks from hover with the WN&CNet controller.
 
     Each vehicle starts hovering at ``starts`` (B, 3) (yaw 0); the run ends ``settle_s``
-    after every vehicle has arrived at its ``wp2``, or at ``t_max``.
+    after every vehicle has arrived at its ``wp2``, or at ``t_max``. ``headings`` (B, 2)
+    or (2,), rad, are the desired headings for a net of the heading layout.
     """
     starts = np.atleast_2d(starts)
     x0 = np.stack([quad.hover_state(p) for p in starts])
-    ctrl = WNCNetController(policy, veh, wp1, wp2)
+    ctrl = WNCNetController(policy, veh, wp1, wp2, headings=headings)
     arrived_at = np.full(len(x0), np.inf)
 
     def stop(t: float, x: np.ndarray) -> np.ndarray:

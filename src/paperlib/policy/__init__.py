@@ -1,12 +1,23 @@
-"""WN&CNet policy: the shared network I/O layout (training and inference come later)."""
+"""WN&CNet policy: the shared network I/O layout, the network, training and exports."""
 
 from paperlib.policy.layout import (
+    HEADING_INPUT_NAMES,
     INPUT_NAMES,
     N_IN,
     N_OUT,
     OUTPUT_NAMES,
+    input_names,
     network_input,
     network_target,
 )
 
-__all__ = ["INPUT_NAMES", "N_IN", "N_OUT", "OUTPUT_NAMES", "network_input", "network_target"]
+__all__ = [
+    "HEADING_INPUT_NAMES",
+    "INPUT_NAMES",
+    "N_IN",
+    "N_OUT",
+    "OUTPUT_NAMES",
+    "input_names",
+    "network_input",
+    "network_target",
+]

@@ -1,6 +1,6 @@
 """Exports of a trained WN&CNet and the runtime paths that evaluate it.
 
-Every runtime is a callable ``policy(x) -> y`` with ``x`` (B, 13) or (13,) raw inputs and
+Every runtime is a callable ``policy(x) -> y`` with ``x`` (B, n_in) or (n_in,) raw inputs and
 ``y`` (B, 4) or (4,) raw outputs [omega (rad/s), T (N)], float64.
 """
 
@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from paperlib.policy.layout import N_IN
 from paperlib.policy.network import WNCNet
 
 
@@ -27,7 +26,7 @@ def export_onnx(model: WNCNet, path: str | Path) -> None:
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.onnx.export(
             model.eval(),
-            (torch.zeros(1, N_IN),),
+            (torch.zeros(1, model.cfg.n_in),),
             str(path),
             dynamo=False,
             input_names=["x"],

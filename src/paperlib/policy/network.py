@@ -1,4 +1,4 @@
-"""The WN&CNet: an MLP from the 13 inputs of paper eq. 7 to the 4 outputs, normalisation inside."""
+"""The WN&CNet: an MLP from the inputs of paper eq. 7 to the 4 outputs, normalisation inside."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ class NetConfig:
 
     hidden: tuple[int, ...] = (128, 128, 128)
     activation: str = "softplus"
+    n_in: int = N_IN  #: 13, or 14 for the heading layout (paperlib.policy.layout)
 
     def __post_init__(self) -> None:
         if self.activation not in ACTIVATIONS:
@@ -42,14 +43,14 @@ class WNCNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         layers: list[nn.Module] = []
-        width = N_IN
+        width = cfg.n_in
         for h in cfg.hidden:
             layers += [nn.Linear(width, int(h)), ACTIVATIONS[cfg.activation]()]
             width = int(h)
         layers.append(nn.Linear(width, N_OUT))
         self.mlp = nn.Sequential(*layers)
-        self.register_buffer("in_mean", torch.zeros(N_IN))
-        self.register_buffer("in_std", torch.ones(N_IN))
+        self.register_buffer("in_mean", torch.zeros(cfg.n_in))
+        self.register_buffer("in_std", torch.ones(cfg.n_in))
         self.register_buffer("out_mean", torch.zeros(N_OUT))
         self.register_buffer("out_std", torch.ones(N_OUT))
 

@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 
 from paperlib.config import Params
-from paperlib.dataset.pairs import IN_COLS, OUT_COLS
+from paperlib.dataset.pairs import OUT_COLS, in_cols
+from paperlib.policy import symmetry
 from paperlib.policy.export import (
     NumpyPolicy,
     OnnxPolicy,
@@ -22,6 +23,7 @@ from paperlib.policy.export import (
     export_onnx,
     export_torchscript,
 )
+from paperlib.policy.layout import input_names
 from paperlib.policy.network import NetConfig
 from paperlib.policy.train import TrainConfig, TrainResult, save_checkpoint, train
 
@@ -29,15 +31,17 @@ from paperlib.policy.train import TrainConfig, TrainResult, save_checkpoint, tra
 CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
 
 
-def load_pairs(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Inputs (n, 13) and targets (n, 4) from a pairs Parquet file of the dataset stage."""
-    df = pd.read_parquet(path, columns=[*IN_COLS, *OUT_COLS])
-    return df[list(IN_COLS)].to_numpy(np.float32), df[list(OUT_COLS)].to_numpy(np.float32)
+def load_pairs(path: str | Path, heading: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs (n, 13), or (n, 14) with ``heading``, and targets (n, 4) from a pairs file."""
+    cols = list(in_cols(heading))
+    df = pd.read_parquet(path, columns=[*cols, *OUT_COLS])
+    return df[cols].to_numpy(np.float32), df[list(OUT_COLS)].to_numpy(np.float32)
 
 
-def configs(P: Params) -> tuple[NetConfig, TrainConfig]:
+def configs(P: Params, heading: bool = False) -> tuple[NetConfig, TrainConfig]:
     t = P.train
-    net = NetConfig(hidden=tuple(t.hidden), activation=t.activation)
+    n_in = len(input_names(heading))
+    net = NetConfig(hidden=tuple(t.hidden), activation=t.activation, n_in=n_in)
     cfg = TrainConfig(
         epochs=t.epochs,
         batch_size=t.batch_size,
@@ -47,6 +51,7 @@ def configs(P: Params) -> tuple[NetConfig, TrainConfig]:
         patience=t.patience,
         weight_decay=t.weight_decay,
         input_noise=t.input_noise,
+        symmetry_augment=t.symmetry_augment,
         device=t.device,
         seed=P.seed,
     )
@@ -59,17 +64,22 @@ def run_train(
     model_dir: str | Path,
     results_dir: str | Path,
     progress: bool = True,
+    heading: bool = False,
+    tag: str = "train",
 ) -> tuple[TrainResult, dict[str, Any]]:
     """Train, export (checkpoint, TorchScript, ONNX), check the exports, write metrics/figure.
 
     Writes ``model_dir/{wncnet.ckpt, wncnet.pt, wncnet.onnx}``,
-    ``results_dir/metrics/train.json``, ``results_dir/tables/train_history.csv`` and
-    ``results_dir/figures/train_loss.png``.
+    ``results_dir/metrics/<tag>.json``, ``results_dir/tables/<tag>_history.csv`` and
+    ``results_dir/figures/<tag>_loss.png``. ``heading`` trains the net of the heading
+    layout on pairs of a heading-constrained dataset (the ``heading`` stage).
     """
     pairs_dir, model_dir, res = Path(pairs_dir), Path(model_dir), Path(results_dir)
-    xi, yo = load_pairs(pairs_dir / "train.parquet")
-    xv, yv = load_pairs(pairs_dir / "val.parquet")
-    net, cfg = configs(P)
+    xi, yo = load_pairs(pairs_dir / "train.parquet", heading)
+    xv, yv = load_pairs(pairs_dir / "val.parquet", heading)
+    net, cfg = configs(P, heading)
+    if cfg.symmetry_augment:
+        symmetry.check_vehicle(P.vehicle.to_vehicle())
     result = train(xi, yo, xv, yv, net, cfg, progress=progress)
     model_dir.mkdir(parents=True, exist_ok=True)
     meta = {
@@ -110,8 +120,8 @@ def run_train(
     }
     for sub in ("metrics", "tables", "figures"):
         (res / sub).mkdir(parents=True, exist_ok=True)
-    (res / "metrics" / "train.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    h.to_csv(res / "tables" / "train_history.csv", index=False)
+    (res / "metrics" / f"{tag}.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    h.to_csv(res / "tables" / f"{tag}_history.csv", index=False)
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.semilogy(h.epoch, h.train_loss, label="train")
     ax.semilogy(h.epoch, h.val_loss, label="validation")
@@ -120,6 +130,6 @@ def run_train(
     ax.set_ylabel("MSE (normalised)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(res / "figures" / "train_loss.png", dpi=120)
+    fig.savefig(res / "figures" / f"{tag}_loss.png", dpi=120)
     plt.close(fig)
     return result, metrics

@@ -14,7 +14,8 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from paperlib.policy.layout import INPUT_NAMES, OUTPUT_NAMES
+from paperlib.policy import symmetry
+from paperlib.policy.layout import HEADING_INPUT_NAMES, OUTPUT_NAMES, input_names, layout_of
 from paperlib.policy.network import NetConfig, WNCNet
 
 
@@ -30,6 +31,7 @@ class TrainConfig:
     patience: int = 10  #: early stop after this many epochs without improvement
     weight_decay: float = 0.0
     input_noise: float = 0.0  #: std of Gaussian noise added to normalised inputs in training
+    symmetry_augment: bool = False  #: draw one of the 8 x-y symmetries per pair and epoch
     device: str = "auto"  #: "auto" (CUDA when present), "cpu" or "cuda"
     seed: int = 0
 
@@ -60,11 +62,14 @@ def train(
     cfg: TrainConfig,
     progress: bool = True,
 ) -> TrainResult:
-    """Fit a :class:`WNCNet` on pairs (n, 13) -> (n, 4); normalisation from the training set."""
+    """Fit a :class:`WNCNet` on pairs (n, n_in) -> (n, 4); normalisation from the training set.
+
+    ``n_in`` is ``net.n_in`` (13, or 14 for the heading layout).
+    """
     for name, a, w in (
-        ("train_in", train_in, 13),
+        ("train_in", train_in, net.n_in),
         ("train_out", train_out, 4),
-        ("val_in", val_in, 13),
+        ("val_in", val_in, net.n_in),
         ("val_out", val_out, 4),
     ):
         if a.ndim != 2 or a.shape[1] != w or len(a) == 0:
@@ -75,7 +80,11 @@ def train(
     gen = torch.Generator().manual_seed(cfg.seed)
     dev = pick_device(cfg.device)
     model = WNCNet(net)
-    model.set_normalisation(train_in, train_out)
+    if cfg.symmetry_augment:  # (8, n, .): every pair under every x-y symmetry
+        train_in, train_out = symmetry.augment(train_in, train_out)
+    else:
+        train_in, train_out = train_in[None], train_out[None]
+    model.set_normalisation(train_in.reshape(-1, net.n_in), train_out.reshape(-1, 4))
     model.to(dev)
 
     def norm(x: np.ndarray, y: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -85,6 +94,7 @@ def train(
 
     xtr, ytr = norm(train_in, train_out)
     xva, yva = norm(val_in, val_out)
+    n_train = xtr.shape[1]
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
         opt, factor=cfg.lr_factor, patience=cfg.lr_patience
@@ -96,18 +106,19 @@ def train(
     bar = tqdm(range(cfg.epochs), desc="train", disable=not progress)
     for epoch in bar:
         model.train()
-        perm = torch.randperm(len(xtr), generator=gen).to(dev)
+        perm = torch.randperm(n_train, generator=gen).to(dev)
+        elem = torch.randint(len(xtr), (n_train,), generator=gen).to(dev)
         total = 0.0
         for i in range(0, len(perm), cfg.batch_size):
-            idx = perm[i : i + cfg.batch_size]
+            idx, g = perm[i : i + cfg.batch_size], elem[i : i + cfg.batch_size]
             opt.zero_grad(set_to_none=True)
-            xb = xtr[idx]
+            xb, yb = xtr[g, idx], ytr[g, idx]
             if cfg.input_noise > 0:  # robustness to states off the optimal trajectories
                 xb = xb + cfg.input_noise * torch.randn(xb.shape, generator=gen).to(dev)
-            loss = loss_fn(model.forward_normalised(xb), ytr[idx])
+            loss = loss_fn(model.forward_normalised(xb), yb)
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         model.eval()
         with torch.no_grad():
             val = float(
@@ -122,13 +133,13 @@ def train(
         rows.append(
             {
                 "epoch": epoch,
-                "train_loss": total / len(xtr),
+                "train_loss": total / n_train,
                 "val_loss": val,
                 "lr": opt.param_groups[0]["lr"],
                 "wall_s": time.perf_counter() - t0,
             }
         )
-        bar.set_postfix(train=f"{total / len(xtr):.4f}", val=f"{val:.4f}")
+        bar.set_postfix(train=f"{total / n_train:.4f}", val=f"{val:.4f}")
         if val < best - 1e-7:
             best, best_epoch, stale = val, epoch, 0
             best_state = copy.deepcopy(model.state_dict())
@@ -161,7 +172,7 @@ def save_checkpoint(path: str | Path, model: WNCNet, meta: dict[str, Any]) -> No
         {
             "state_dict": model.state_dict(),
             "net": model.describe(),
-            "inputs": list(INPUT_NAMES),
+            "inputs": list(input_names(model.cfg.n_in == len(HEADING_INPUT_NAMES))),
             "outputs": list(OUTPUT_NAMES),
             "revision": git_revision(),
             "meta": meta,
@@ -173,10 +184,19 @@ def save_checkpoint(path: str | Path, model: WNCNet, meta: dict[str, Any]) -> No
 def load_checkpoint(path: str | Path) -> tuple[WNCNet, dict[str, Any]]:
     """Rebuild the model from a checkpoint alone (no training code or config needed)."""
     ck = torch.load(path, map_location="cpu", weights_only=True)
-    if tuple(ck["inputs"]) != INPUT_NAMES or tuple(ck["outputs"]) != OUTPUT_NAMES:
-        raise ValueError(f"{path}: network layout {ck['inputs']} -> {ck['outputs']} does not match")
+    try:
+        heading = layout_of(ck["inputs"])
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
+    if tuple(ck["outputs"]) != OUTPUT_NAMES:
+        raise ValueError(f"{path}: network outputs {ck['outputs']} do not match {OUTPUT_NAMES}")
     net = ck["net"]
-    model = WNCNet(NetConfig(hidden=tuple(net["hidden"]), activation=net["activation"]))
+    cfg = NetConfig(
+        hidden=tuple(net["hidden"]),
+        activation=net["activation"],
+        n_in=len(input_names(heading)),
+    )
+    model = WNCNet(cfg)
     model.load_state_dict(ck["state_dict"])
     model.eval()
     return model, ck

@@ -1,0 +1,285 @@
+"""The ``heading`` stage: WN&CNets with heading constraints (paper Sec. III-E, Fig. exp5).
+
+The same generator, pairs, training and export as the free-heading net, on tasks with
+desired headings at wp1 and wp2 (:mod:`paperlib.dataset.headings`) and the 14-input
+layout (:data:`paperlib.policy.HEADING_INPUT_NAMES`).
+
+Heading errors (DESIGN: definitions, extended): at wp1 the wrapped difference between the
+ZYX yaw and the desired heading at the time of the closest approach to wp1 (before the
+arrival at wp2); at wp2 the same, ``heading.settle_s`` after the arrival (the final hover).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from paperlib import quad, sim
+from paperlib.config import Params
+from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
+from paperlib.dataset.headings import attach
+from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
+from paperlib.planning import Task, Trajectory
+from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.export import NumpyPolicy
+from paperlib.policy.stage import run_train
+
+
+def heading_params(P: Params) -> Params:
+    """``P`` for the heading dataset: its task count, heading range and planner bounds."""
+    h = P.heading
+    pl = P.planner.model_copy(
+        update={"yaw_rate_max_rad_s": h.yaw_rate_max_rad_s, "nodes_step": h.nodes_step}
+    )
+    ds = P.dataset.model_copy(
+        update={"n_tasks": h.n_tasks, "heading_range_deg": h.heading_range_deg}
+    )
+    return P.model_copy(update={"planner": pl, "dataset": ds})
+
+
+def eval_params(P: Params) -> Params:
+    """:func:`heading_params` with the held-out seed and count (same generator)."""
+    Ph = heading_params(P)
+    ds = Ph.dataset.model_copy(update={"n_tasks": P.heading.eval_n_tasks})
+    return Ph.model_copy(update={"seed": P.heading.task_seed, "dataset": ds})
+
+
+def paper_task(P: Params) -> Task:
+    """The flight of paper Fig. exp5: wp1 passed at -60 deg, hover at wp2 at 0 deg."""
+    h = P.heading
+    return Task(
+        np.array(h.paper_start_m),
+        np.array([h.paper_wp1_m, h.paper_wp2_m]),
+        headings=np.deg2rad(h.paper_headings_deg),
+        name="paper-heading",
+    )
+
+
+def _yaw_at(t: np.ndarray, x: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """ZYX yaw (B,) of paths ``x`` (B, K, 13) at times ``at`` (B,) (nearest sample)."""
+    k = np.clip(np.searchsorted(t, at), 0, len(t) - 1)
+    return quad.quat_yaw(x[np.arange(len(x)), k, quad.Q])
+
+
+def heading_errors(
+    t: np.ndarray,
+    x: np.ndarray,
+    wp1: np.ndarray,
+    tf: np.ndarray,
+    headings: np.ndarray,
+    settle_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Absolute heading errors (B,) at wp1 and at the final hover, deg (module doc)."""
+    x = np.asarray(x)
+    end = np.where(np.isfinite(tf), tf, t[-1])
+    at1 = np.empty(len(x))
+    for b in range(len(x)):
+        k = max(int(np.searchsorted(t, end[b])) + 1, 2)
+        at1[b] = sim.closest_approach(t[:k], x[b : b + 1, :k, quad.P], wp1[b])[1][0]
+    e1 = quad.wrap_angle(_yaw_at(t, x, at1) - headings[:, 0])
+    e2 = quad.wrap_angle(_yaw_at(t, x, np.minimum(end + settle_s, t[-1])) - headings[:, 1])
+    e2 = np.where(np.isfinite(tf), e2, np.nan)
+    return np.degrees(np.abs(e1)), np.degrees(np.abs(e2))
+
+
+def planned_heading_errors(traj: Trajectory, veh: quad.Vehicle) -> tuple[float, float]:
+    """Heading errors (deg) of a planned trajectory at its wp1 passing time and at its end."""
+    hd = traj.task.headings
+    x1, _ = traj.at(np.array([traj.wp_times[0]]), veh)
+    e1 = quad.wrap_angle(quad.quat_yaw(x1[0, quad.Q]) - hd[0])
+    e2 = quad.wrap_angle(quad.quat_yaw(traj.x[-1, quad.Q]) - hd[-1])
+    return float(np.degrees(abs(e1))), float(np.degrees(abs(e2)))
+
+
+def run_heading(
+    P: Params, data_dir: str | Path, results_dir: str | Path, progress: bool = True
+) -> dict[str, Any]:
+    """Generate, train, export and evaluate the heading WN&CNet; write its results.
+
+    Writes under ``data_dir``: ``dataset/`` (shards, pairs), ``model/`` (checkpoint,
+    TorchScript, ONNX), ``bench/`` (held-out plans); under ``results_dir``:
+    ``metrics/heading.json``, ``metrics/heading_train.json``, ``tables/heading.{md,csv}``,
+    ``tables/heading_tasks.csv``, ``figures/heading.png``, ``figures/heading_train_loss.png``.
+    """
+    data, res_dir = Path(data_dir), Path(results_dir)
+    for sub in ("metrics", "tables", "figures"):
+        (res_dir / sub).mkdir(parents=True, exist_ok=True)
+    Ph, Pe = heading_params(P), eval_params(P)
+    veh = Ph.vehicle.to_vehicle()
+    gen = generate(Ph, data / "dataset", progress=progress)
+    ds = read_dataset(data / "dataset")
+    pairs = build_pairs(Ph, data / "dataset")
+    result, train_m = run_train(
+        Ph, data / "dataset" / "pairs", data / "model", res_dir, progress, True, "heading_train"
+    )
+    policy = NumpyPolicy(result.model)
+
+    generate(Pe, data / "bench", progress=progress)
+    trajs = attach(trajectories(read_dataset(data / "bench")), Pe)
+    ids = sorted(trajs)
+    tasks = [trajs[i].task for i in ids]
+    starts = np.stack([tk.start for tk in tasks])
+    wp1 = np.stack([tk.waypoints[0] for tk in tasks])
+    wp2 = np.stack([tk.waypoints[1] for tk in tasks])
+    hd = np.stack([tk.headings for tk in tasks])
+    h = P.heading
+    t0 = time.perf_counter()
+    fr, net, _ = fly_two_waypoint(
+        policy, starts, wp1, wp2, veh, P.sim, h.t_max_s, settle_s=h.settle_s, headings=hd
+    )
+    rollout_s = time.perf_counter() - t0
+    e1, e2 = heading_errors(fr.t, fr.x, wp1, net.tf_s, hd, h.settle_s)
+    cpc = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m) for i in ids]
+    cpc_tf = np.array([m.tf_s[0] for m in cpc])
+    cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
+    arrived = np.isfinite(net.tf_s)
+    ok = (
+        net.success(h.success_wp1_radius_m)
+        & (e1 <= h.success_wp1_heading_deg)
+        & (np.nan_to_num(e2, nan=np.inf) <= h.success_wp2_heading_deg)
+    )
+    df = pd.DataFrame(
+        {
+            "task": ids,
+            "psi_wp1_deg": np.degrees(hd[:, 0]),
+            "psi_wp2_deg": np.degrees(hd[:, 1]),
+            "cpc_tf_s": cpc_tf,
+            "net_tf_s": net.tf_s,
+            "tf_ratio": net.tf_s / cpc_tf,
+            "net_wp1_err_m": net.wp1_err_m,
+            "cpc_wp1_heading_err_deg": cpc_e[:, 0],
+            "net_wp1_heading_err_deg": e1,
+            "net_wp2_heading_err_deg": e2,
+            "success": ok,
+        }
+    )
+    df.to_csv(res_dir / "tables" / "heading_tasks.csv", index=False)
+
+    paper = paper_task(P)
+    ptraj = MultiPhasePlanner(veh, Ph.planner, P.d_tol_m).plan(paper)
+    pr, pnet, _ = fly_two_waypoint(
+        policy,
+        paper.start,
+        paper.waypoints[0],
+        paper.waypoints[1],
+        veh,
+        P.sim,
+        h.t_max_s,
+        settle_s=h.settle_s,
+        headings=paper.headings,
+    )
+    pe1, pe2 = heading_errors(
+        pr.t, pr.x, paper.waypoints[:1], pnet.tf_s, paper.headings[None], h.settle_s
+    )
+    p_cpc = planned_metrics(ptraj, veh, P.sim.arrival_radius_m)
+
+    def mean(a: np.ndarray) -> float | None:
+        a = a[np.isfinite(a)]
+        return float(a.mean()) if len(a) else None
+
+    m = {
+        "n_tasks": len(ids),
+        "n_planned_failed": h.eval_n_tasks - len(ids),
+        "heading_range_deg": h.heading_range_deg,
+        "dataset_n_tasks": h.n_tasks,
+        "dataset_n_solved": len(ds.tasks),
+        "dataset_tf_mean_s": float(ds.tasks["t_final_s"].mean()),
+        "dataset_solve_median_s": float(ds.tasks["solve_s"].median()),
+        "dataset_wall_s": gen.wall_s,
+        "n_train_pairs": pairs.n_train,
+        "n_val_pairs": pairs.n_val,
+        "train_val_loss_best": train_m["val_loss_best"],
+        "cpc_tf_mean_s": mean(cpc_tf[arrived]),
+        "net_tf_mean_s": mean(net.tf_s[arrived]),
+        "tf_ratio": float(net.tf_s[arrived].mean() / cpc_tf[arrived].mean())
+        if arrived.any()
+        else None,
+        "tf_ratio_median": float(np.nanmedian(net.tf_s / cpc_tf)) if arrived.any() else None,
+        "cpc_wp1_heading_err_deg_mean": float(cpc_e[:, 0].mean()),
+        "wp1_heading_err_deg_mean": float(e1.mean()),
+        "wp2_heading_err_deg_mean": mean(e2),
+        "net_wp1_err_mean_m": float(net.wp1_err_m.mean()),
+        "arrival_rate": float(arrived.mean()),
+        "success_rate": float(ok.mean()),
+        "success_definition": (
+            f"arrives within {P.sim.arrival_radius_m} m of wp2, passes wp1 within "
+            f"{h.success_wp1_radius_m} m and {h.success_wp1_heading_deg} deg, final heading "
+            f"within {h.success_wp2_heading_deg} deg"
+        ),
+        "rollout_wall_s": rollout_s,
+        "paper_flight": {
+            k: float(v) if np.isfinite(v) else None  # None: never arrived
+            for k, v in {
+                "cpc_tf_s": p_cpc.tf_s[0],
+                "net_tf_s": pnet.tf_s[0],
+                "net_wp1_err_m": pnet.wp1_err_m[0],
+                "net_wp1_heading_err_deg": pe1[0],
+                "net_wp2_heading_err_deg": pe2[0],
+                "cpc_wp1_heading_err_deg": planned_heading_errors(ptraj, veh)[0],
+            }.items()
+        },
+    }
+    (res_dir / "metrics" / "heading.json").write_text(json.dumps(m, indent=2) + "\n")
+    table = pd.DataFrame(
+        [
+            ["mean t_f, planner [s]", m["cpc_tf_mean_s"]],
+            ["mean t_f, WN&CNet [s]", m["net_tf_mean_s"]],
+            ["t_f ratio net / planner (target <= 1.02)", m["tf_ratio"]],
+            ["mean heading error at wp1, planner [deg]", m["cpc_wp1_heading_err_deg_mean"]],
+            [
+                "mean heading error at wp1, WN&CNet [deg] (target <= 10)",
+                m["wp1_heading_err_deg_mean"],
+            ],
+            [
+                "mean final heading error, WN&CNet [deg] (target <= 5)",
+                m["wp2_heading_err_deg_mean"],
+            ],
+            ["mean wp1 position error, WN&CNet [m]", m["net_wp1_err_mean_m"]],
+            ["success (target >= 0.98)", m["success_rate"]],
+        ],
+        columns=["metric", "ours"],
+    )
+    table.to_csv(res_dir / "tables" / "heading.csv", index=False)
+    (res_dir / "tables" / "heading.md").write_text(
+        table.to_markdown(index=False, floatfmt=".3f") + "\n"
+    )
+    _figure(pr, ptraj, paper, veh).savefig(res_dir / "figures" / "heading.png", dpi=120)
+    plt.close("all")
+    return m
+
+
+def _figure(pr: sim.SimResult, traj: Trajectory, task: Task, veh: quad.Vehicle):
+    """Paper Fig. exp5: 3-D paths with heading arrows, and the yaw curves."""
+    ts, xs, _ = traj.resample(0.01, veh)
+    fig = plt.figure(figsize=(11, 4.5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for name, t, x, style in (("WN&CNet", pr.t, pr.x[0], "-"), ("planner", ts, xs, "--")):
+        line = ax.plot(*x[:, :3].T, ls=style, lw=1.2, label=name)[0]
+        k = np.searchsorted(t, np.arange(0, t[-1], 0.15))
+        R = quad.quat_to_rotmat(x[k][:, quad.Q])
+        ax.quiver(*x[k, :3].T, *(0.35 * R[:, :, 0]).T, color=line.get_color(), lw=0.8)
+    ax.scatter(*task.waypoints.T, color="k", s=15)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("arrows: body x axis (heading)")
+    ax.legend()
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(pr.t, np.degrees(quad.quat_yaw(pr.x[0, :, quad.Q])), label="WN&CNet")
+    ax2.plot(ts, np.degrees(quad.quat_yaw(xs[:, quad.Q])), "--", label="planner")
+    hd = np.degrees(task.headings)
+    ax2.scatter([traj.wp_times[0], traj.t_final], hd, color="k", zorder=3, label="desired")
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("yaw [deg]")
+    ax2.legend()
+    fig.tight_layout()
+    return fig
