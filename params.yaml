@@ -40,7 +40,7 @@ planner:                        # time-optimal planner (CasADi + IPOPT)
   validate_tol_m: 0.02          # max position error when the solution is re-integrated finely
 
 dataset:                        # CPC dataset and state-control pairs (paper Sec. II-C, eqs. 6-7)
-  n_tasks: 2500                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
+  n_tasks: 5000                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
   min_leg_m: 1.0                # both legs at least this long (tasks are resampled until they are), m
   shard_size: 20                # task indices per shard: one Dask task and one Parquet shard each
   n_workers: 0                  # local Dask worker processes (1 thread each); 0 = one per CPU core
