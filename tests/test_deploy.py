@@ -406,11 +406,21 @@ def test_two_waypoint_flight_with_the_trained_net() -> None:
     from paperlib.evaluation.metrics import fly_two_waypoint
 
     policy = load_net(ROOT / "models")
-    _, ref, _ = fly_two_waypoint(policy, START[None], WP1[None], WP2[None], VEH, P.sim, 8.0)
+    # Flown on after the arrival for as long as the deploy script holds the end point.
+    res, ref, _ = fly_two_waypoint(
+        policy, START[None], WP1[None], WP2[None], VEH, P.sim, 10.0, settle_s=10.0
+    )
     if not np.isfinite(ref.tf_s[0]):
         pytest.skip(
             f"the trained net does not fly this task in paperlib.sim either (wp1 error "
             f"{ref.wp1_err_m[0]:.2f} m, never arrives): a net issue, not a deploy one"
+        )
+    after = res.t >= ref.tf_s[0]
+    drift = np.linalg.norm(res.x[0, after, :3] - WP2, axis=-1).max()
+    if drift > 0.5:
+        pytest.skip(
+            f"the trained net does not hold the hover at wp2 in paperlib.sim either (it "
+            f"drifts {drift:.2f} m away after arriving): a net issue, not a deploy one"
         )
     out, _ = fly(policy, max_time_s=10.0)
     _print("trained e2e", out.summary)

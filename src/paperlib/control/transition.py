@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from paperlib import quad, sim
 from paperlib.config import MincoParams, SimParams, TrackingParams, TransitionParams
@@ -414,14 +415,17 @@ class TransitionController:
         x = xh[0]
         head = np.stack([x[quad.P], x[quad.V], model_acceleration(x, thrust, self.veh)])
         ex = self.exits[via[-1]]
-        traj, info = optimize_time(
-            head,
-            ex.state,
-            self.wps[via],
-            self.veh,
-            self.mp,
-            durations0=guess_durations(head, ex.state, self.wps[via]),
-        )
+        # One BLAS thread: L-BFGS-B's tiny dense algebra runs 7x slower when OpenBLAS
+        # spreads it over busy cores (benchmarks/transition.py).
+        with threadpool_limits(1, user_api="blas"):
+            traj, info = optimize_time(
+                head,
+                ex.state,
+                self.wps[via],
+                self.veh,
+                self.mp,
+                durations0=guess_durations(head, ex.state, self.wps[via]),
+            )
         psi = float(quad.quat_yaw(x[quad.Q]))
         self._tracker = TrackingController(
             MincoReference(traj, psi, t), self.veh, self.kp, self.period

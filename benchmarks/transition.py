@@ -1,0 +1,96 @@
+"""Planning time T_p of the online MINCO transition segment (paper: <= 0.01 s).
+
+    python benchmarks/transition.py [-n 100]
+
+Random transition problems like those of the transition strategy: the vehicle at
+2-4 m/s towards a waypoint 0.5-1.5 m ahead, an exit state 0.5-1.5 m past it at the
+exit speed, planned by :func:`paperlib.minco.optimize_time` with the ``transition``
+settings of params.yaml. Each problem is solved with the BLAS thread pool left as it
+is and limited to one thread (what :class:`~paperlib.control.transition.
+TransitionController` does). Writes ``results/metrics/transition_bench.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_info, threadpool_limits
+
+from paperlib import config
+from paperlib.control.transition import guess_durations
+from paperlib.minco import optimize_time
+from planner import machine
+
+
+def problems(n: int, v_out: float, seed: int = 0) -> list[tuple[np.ndarray, ...]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        d_in = rng.normal(size=3) * [1, 1, 0.2]
+        d_in /= np.linalg.norm(d_in)
+        d_out = rng.normal(size=3) * [1, 1, 0.2]
+        d_out /= np.linalg.norm(d_out)
+        via = np.array([0.0, 0.0, 1.2])
+        p0 = via - rng.uniform(0.5, 1.5) * d_in
+        head = np.stack([p0, rng.uniform(2, 4) * d_in, rng.normal(size=3)])
+        tail = np.stack([via + rng.uniform(0.5, 1.5) * d_out, v_out * d_out, 4 * d_out])
+        out.append((head, tail, via[None]))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("-n", type=int, default=100)
+    ap.add_argument("--out", default="results/metrics/transition_bench.json")
+    a = ap.parse_args()
+    P = config.load(a.params)
+    veh = P.vehicle.to_vehicle()
+    mp = P.minco.model_copy(
+        update={"max_iter": P.transition.minco_max_iter, "rho": P.transition.minco_rho}
+    )
+    probs = problems(a.n, P.transition.v_out_m_s)
+
+    def solve(head, tail, via) -> float:
+        t0 = time.perf_counter()
+        optimize_time(head, tail, via, veh, mp, durations0=guess_durations(head, tail, via))
+        return time.perf_counter() - t0
+
+    def timed(limit: bool) -> np.ndarray:
+        ts = []
+        for pr in probs:
+            if limit:
+                t0 = time.perf_counter()
+                with threadpool_limits(1, user_api="blas"):
+                    solve(*pr)
+                ts.append(time.perf_counter() - t0)
+            else:
+                ts.append(solve(*pr))
+        return 1e3 * np.array(ts)
+
+    timed(True)  # warm-up (imports, caches)
+    free, one = timed(False), timed(True)
+    blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
+    m = {
+        "n_problems": a.n,
+        "tp_ms_median_blas_default": float(np.median(free)),
+        "tp_ms_p90_blas_default": float(np.percentile(free, 90)),
+        "tp_ms_median_blas_1": float(np.median(one)),
+        "tp_ms_p90_blas_1": float(np.percentile(one, 90)),
+        "speedup_median": float(np.median(free) / np.median(one)),
+        "blas_pools": blas,
+        "machine": machine(),
+        "load_average_1min": os.getloadavg()[0],
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(m, indent=2) + "\n")
+    print(json.dumps(m, indent=2))
+
+
+if __name__ == "__main__":
+    main()
