@@ -6,8 +6,8 @@ Random transition problems like those of the transition strategy: the vehicle at
 2-4 m/s towards a waypoint 0.5-1.5 m ahead, an exit state 0.5-1.5 m past it at the
 exit speed, planned by :func:`paperlib.minco.optimize_time` with the ``transition``
 settings of params.yaml. Each problem is solved with the BLAS thread pool left as it
-is and limited to one thread (what :class:`~paperlib.control.transition.
-TransitionController` does). Writes ``results/metrics/transition_bench.json``.
+is, limited to one thread for the whole run (what ``TransitionController`` does), and
+limited around each solve. Writes ``results/metrics/transition_bench.json``.
 """
 
 from __future__ import annotations
@@ -61,20 +61,18 @@ def main() -> None:
         optimize_time(head, tail, via, veh, mp, durations0=guess_durations(head, tail, via))
         return time.perf_counter() - t0
 
-    def timed(limit: bool) -> np.ndarray:
-        ts = []
-        for pr in probs:
-            if limit:
-                t0 = time.perf_counter()
-                with threadpool_limits(1, user_api="blas"):
-                    solve(*pr)
-                ts.append(time.perf_counter() - t0)
-            else:
-                ts.append(solve(*pr))
-        return 1e3 * np.array(ts)
+    def timed() -> np.ndarray:
+        return 1e3 * np.array([solve(*pr) for pr in probs])
 
-    timed(True)  # warm-up (imports, caches)
-    free, one = timed(False), timed(True)
+    timed()  # warm-up (imports, caches)
+    free = timed()
+    with threadpool_limits(1, user_api="blas"):  # held, as TransitionController does
+        one = timed()
+    t0 = time.perf_counter()
+    for pr in probs:  # the pool switched around every solve (what it no longer does)
+        with threadpool_limits(1, user_api="blas"):
+            solve(*pr)
+    toggled_ms = 1e3 * (time.perf_counter() - t0) / len(probs)
     blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
     m = {
         "n_problems": a.n,
@@ -83,6 +81,8 @@ def main() -> None:
         "tp_ms_median_blas_1": float(np.median(one)),
         "tp_ms_p90_blas_1": float(np.percentile(one, 90)),
         "speedup_median": float(np.median(free) / np.median(one)),
+        "tp_ms_mean_pool_switched_per_solve": toggled_ms,
+        "tp_ms_mean_blas_1": float(np.mean(one)),
         "blas_pools": blas,
         "machine": machine(),
         "load_average_1min": os.getloadavg()[0],

@@ -361,6 +361,10 @@ class TransitionController:
             update={"max_iter": transition.minco_max_iter, "rho": transition.minco_rho}
         )
         self.period = sim_params.control_period_s
+        # One BLAS thread for the process, set once: L-BFGS-B's tiny dense algebra runs
+        # several times slower when OpenBLAS spreads it over busy cores, and switching
+        # the pool around each solve costs ~2.5 ms (benchmarks/transition.py).
+        threadpool_limits(1, user_api="blas")
         self.net = WNCNetController(policy, vehicle, self.wps[0], self.wps[1])
         n = round(tracking.delay_s / self.period) if tracking.predict_delay else 0
         self._past: deque[np.ndarray] = deque(maxlen=max(n, 1))
@@ -415,17 +419,14 @@ class TransitionController:
         x = xh[0]
         head = np.stack([x[quad.P], x[quad.V], model_acceleration(x, thrust, self.veh)])
         ex = self.exits[via[-1]]
-        # One BLAS thread: L-BFGS-B's tiny dense algebra runs 7x slower when OpenBLAS
-        # spreads it over busy cores (benchmarks/transition.py).
-        with threadpool_limits(1, user_api="blas"):
-            traj, info = optimize_time(
-                head,
-                ex.state,
-                self.wps[via],
-                self.veh,
-                self.mp,
-                durations0=guess_durations(head, ex.state, self.wps[via]),
-            )
+        traj, info = optimize_time(
+            head,
+            ex.state,
+            self.wps[via],
+            self.veh,
+            self.mp,
+            durations0=guess_durations(head, ex.state, self.wps[via]),
+        )
         psi = float(quad.quat_yaw(x[quad.Q]))
         self._tracker = TrackingController(
             MincoReference(traj, psi, t), self.veh, self.kp, self.period
