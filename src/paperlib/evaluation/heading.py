@@ -27,7 +27,7 @@ from paperlib import quad, sim
 from paperlib.config import Params
 from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
 from paperlib.dataset.headings import attach
-from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
+from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.export import NumpyPolicy
@@ -73,21 +73,21 @@ def _yaw_at(t: np.ndarray, x: np.ndarray, at: np.ndarray) -> np.ndarray:
 def heading_errors(
     t: np.ndarray,
     x: np.ndarray,
-    wp1: np.ndarray,
-    tf: np.ndarray,
+    fm: FlightMetrics,
     headings: np.ndarray,
     settle_s: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Absolute heading errors (B,) at wp1 and at the final hover, deg (module doc)."""
+    """Absolute heading errors (B,) at wp1 and at the final hover, deg (module doc).
+
+    ``fm`` are the flights' metrics (:func:`paperlib.evaluation.metrics.path_metrics`):
+    the wp1 error is read at their closest approach to wp1, the final one ``settle_s``
+    after their arrival (NaN where the flight never arrived).
+    """
     x = np.asarray(x)
-    end = np.where(np.isfinite(tf), tf, t[-1])
-    at1 = np.empty(len(x))
-    for b in range(len(x)):
-        k = max(int(np.searchsorted(t, end[b])) + 1, 2)
-        at1[b] = sim.closest_approach(t[:k], x[b : b + 1, :k, quad.P], wp1[b])[1][0]
-    e1 = quad.wrap_angle(_yaw_at(t, x, at1) - headings[:, 0])
+    end = np.where(np.isfinite(fm.tf_s), fm.tf_s, t[-1])
+    e1 = quad.wrap_angle(_yaw_at(t, x, fm.wp1_t_s) - headings[:, 0])
     e2 = quad.wrap_angle(_yaw_at(t, x, np.minimum(end + settle_s, t[-1])) - headings[:, 1])
-    e2 = np.where(np.isfinite(tf), e2, np.nan)
+    e2 = np.where(np.isfinite(fm.tf_s), e2, np.nan)
     return np.degrees(np.abs(e1)), np.degrees(np.abs(e2))
 
 
@@ -137,7 +137,7 @@ def run_heading(
         policy, starts, wp1, wp2, veh, P.sim, h.t_max_s, settle_s=h.settle_s, headings=hd
     )
     rollout_s = time.perf_counter() - t0
-    e1, e2 = heading_errors(fr.t, fr.x, wp1, net.tf_s, hd, h.settle_s)
+    e1, e2 = heading_errors(fr.t, fr.x, net, hd, h.settle_s)
     cpc = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m) for i in ids]
     cpc_tf = np.array([m.tf_s[0] for m in cpc])
     cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
@@ -177,9 +177,7 @@ def run_heading(
         settle_s=h.settle_s,
         headings=paper.headings,
     )
-    pe1, pe2 = heading_errors(
-        pr.t, pr.x, paper.waypoints[:1], pnet.tf_s, paper.headings[None], h.settle_s
-    )
+    pe1, pe2 = heading_errors(pr.t, pr.x, pnet, paper.headings[None], h.settle_s)
     p_cpc = planned_metrics(ptraj, veh, P.sim.arrival_radius_m)
 
     def mean(a: np.ndarray) -> float | None:

@@ -26,11 +26,13 @@ class FlightMetrics:
     tf_s : arrival time at the final waypoint (NaN: never arrived), s.
     wp1_err_m : closest approach to wp1 before arrival (whole flight if none), m.
     vmax_m_s : peak speed before arrival, m/s.
+    wp1_t_s : time of that closest approach to wp1, s.
     """
 
     tf_s: np.ndarray
     wp1_err_m: np.ndarray
     vmax_m_s: np.ndarray
+    wp1_t_s: np.ndarray
 
     def success(self, wp1_radius_m: float) -> np.ndarray:
         """(B,) arrived at the final waypoint and passed wp1 within ``wp1_radius_m``."""
@@ -47,14 +49,14 @@ def path_metrics(
     # Closest approach restricted to samples before arrival (one past it, to keep the
     # segment that crosses into the arrival sphere).
     last = np.maximum(before.sum(axis=1), 2)
-    err = np.empty(len(pos))
-    vmax = np.empty(len(pos))
+    err, t_err, vmax = np.empty(len(pos)), np.empty(len(pos)), np.empty(len(pos))
     w1 = np.broadcast_to(wp1, (len(pos), 3))
     for b in range(len(pos)):
         k = min(last[b] + 1, len(t))
-        err[b] = sim.closest_approach(t[:k], pos[b : b + 1, :k], w1[b])[0][0]
+        d, at = sim.closest_approach(t[:k], pos[b : b + 1, :k], w1[b])
+        err[b], t_err[b] = d[0], at[0]
         vmax[b] = np.linalg.norm(x[b, :k, quad.V], axis=-1).max()
-    return FlightMetrics(tf, err, vmax)
+    return FlightMetrics(tf, err, vmax, t_err)
 
 
 def planned_metrics(
