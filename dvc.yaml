@@ -83,6 +83,8 @@ stages:
       - sim
       - dataset
       - sim_compare
+      - tracking
+      - hold
     outs:
       - data/sim_compare:
           persist: true  # resume: planned shards that verify are kept
@@ -110,14 +112,18 @@ stages:
       - src/paperlib/evaluation
       - src/paperlib/planning
       - src/paperlib/control
+      - src/paperlib/minco
       - src/paperlib/sim.py
       - src/paperlib/quad.py
+      - src/paperlib/config.py
     params:
       - d_tol_m
       - vehicle
       - planner
       - sim
       - delay_sweep
+      - tracking
+      - hold
     outs:
       - results/notebooks/04_delay_sweep.ipynb:
           cache: false
@@ -152,6 +158,7 @@ stages:
       - sim
       - minco
       - tracking
+      - hold
       - transition
       - multi_waypoint
     outs:
@@ -192,6 +199,8 @@ stages:
       - sim
       - dataset
       - train
+      - tracking
+      - hold
       - heading
     outs:
       - data/heading:

@@ -98,6 +98,14 @@ tracking:                       # flatness-based tracking controller (Faessler e
   predict_delay: true           # predict the delayed observation forward with the past commands
   delay_s: 0.03                 # delay the predictor compensates (= sim.delay_s), s
 
+hold:                           # terminal hover hold: the tracking controller takes the final hover (README)
+  enabled: true                 # false: the net alone holds the hover (it drifts off, README)
+  radius_m: 0.5                 # hand over within this distance of the final waypoint, m
+  pass_radius_m: 0.5            # ... once the waypoint before it was passed within this, m
+  speed_m_s: 1.0                # ... or, that waypoint missed, once slower than this, m/s
+  check_s: 1.0                  # hover held: stays within check_radius_m for this long after arrival, s
+  check_radius_m: 0.3           # (every stage reports it, with and without the hold), m
+
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 2.5                 # 'same direction': enter the transition when the speed drops below this, m/s
   v_out_m_s: 2.5                # 'same direction': leave it where the predicted speed exceeds this, m/s

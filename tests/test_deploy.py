@@ -93,6 +93,7 @@ def fly(
     track: Track = TASK,
     log_path: Path | None = None,
     start: tuple[float, float, float] | None = None,
+    params=None,
     **overrides,
 ) -> tuple[FlightOutcome, SitlVehicle]:
     """Fly ``track`` on a SITL vehicle over UDP loopback; returns (outcome, vehicle)."""
@@ -103,7 +104,17 @@ def fly(
     start = tuple(track.start) if start is None else start
     cfg = SitlConfig(**{**cfg.__dict__, "url": f"udpout:127.0.0.1:{port}", "start": start})
     with sitl_running(cfg) as sitl:
-        dep = Deployment(s, policy, VEH, track, delay_s=0.03, conn=conn, log_path=log_path)
+        dep = Deployment(
+            s,
+            policy,
+            VEH,
+            track,
+            delay_s=0.03,
+            conn=conn,
+            log_path=log_path,
+            hold=hold,
+            tracking=P.tracking,
+        )
         out = dep.run()
     conn.close()
     return out, sitl
@@ -402,13 +413,22 @@ NEEDS_NET = pytest.mark.skipif(
 
 @NEEDS_NET
 def test_two_waypoint_flight_with_the_trained_net() -> None:
-    """Over MAVLink the trained net flies as it does in paperlib.sim (same net, same task)."""
+    """Over MAVLink the trained net (with the terminal hold) flies as it does in paperlib.sim."""
     from paperlib.evaluation.metrics import fly_two_waypoint
 
     policy = load_net(ROOT / "models")
     # Flown on after the arrival for as long as the deploy script holds the end point.
     res, ref, _ = fly_two_waypoint(
-        policy, START[None], WP1[None], WP2[None], VEH, P.sim, 10.0, settle_s=10.0
+        policy,
+        START[None],
+        WP1[None],
+        WP2[None],
+        VEH,
+        P.sim,
+        10.0,
+        settle_s=10.0,
+        hold=P.hold,
+        tracking=P.tracking,
     )
     if not np.isfinite(ref.tf_s[0]):
         pytest.skip(
@@ -422,20 +442,40 @@ def test_two_waypoint_flight_with_the_trained_net() -> None:
             f"the trained net does not hold the hover at wp2 in paperlib.sim either (it "
             f"drifts {drift:.2f} m away after arriving): a net issue, not a deploy one"
         )
-    out, _ = fly(policy, max_time_s=10.0)
+    out, _ = fly(policy, max_time_s=10.0, params=P)
     _print("trained e2e", out.summary)
     assert out.reason is EndReason.COMPLETED, out.message
     assert abs(out.summary["waypoint_error_m"][0] - ref.wp1_err_m[0]) < 0.15
 
 
 @NEEDS_NET
-@pytest.mark.skip(reason="7 waypoints within 0.3 m need the MINCO transition (another issue)")
+def test_track7_with_the_transition_flies_as_in_the_simulator() -> None:
+    """The 7-waypoint track over MAVLink with the MINCO transition and the terminal hold:
+    the same flight as paperlib.sim's (the multi_waypoint stage's controller)."""
+    from paperlib.evaluation.multi_waypoint import fly_transition
+    from paperlib.evaluation.tracks import track7_task
+
+    policy = load_net(ROOT / "models")
+    ref, _ = fly_transition(policy, track7_task(), P, P.sim, 30.0)
+    if not np.isfinite(ref.tf_s):
+        pytest.skip("the trained net + transition does not finish track7 in paperlib.sim either")
+    t7 = load_track("track7")
+    out, _ = fly(policy, track=t7, max_time_s=30.0, params=P, strategy="transition")
+    _print("track7 transition", out.summary)
+    assert out.reason is EndReason.COMPLETED, out.message
+    errs = np.array(out.summary["waypoint_error_m"][:-1])
+    np.testing.assert_allclose(errs, ref.errors_m, atol=0.15)
+
+
+@NEEDS_NET
+@pytest.mark.skip(
+    reason="issue 8's target (every waypoint within 0.3 m) waits for a better net: the net + "
+    "transition passes track7 with E_max 0.59 m in paperlib.sim too (multi_waypoint.json)"
+)
 def test_track7_with_the_trained_net() -> None:
     t7 = load_track("track7")
     out, _ = fly(
-        load_net(ROOT / "models"),
-        track=t7,
-        max_time_s=30.0,
+        load_net(ROOT / "models"), track=t7, max_time_s=30.0, params=P, strategy="transition"
     )
     _print("track7", out.summary)
     assert out.reason is EndReason.COMPLETED

@@ -211,3 +211,21 @@ def test_guess_durations_positive() -> None:
     tail = np.array([[2, 0, 1.0], [2, 0, 0], [0, 0, 0]])
     T = guess_durations(head, tail, np.array([[1.0, 0, 1]]))
     np.testing.assert_allclose(T, [0.6, 0.6])
+
+
+def test_transition_enters_at_the_waypoint_when_the_criterion_never_comes(params) -> None:
+    """A net that reaches wp_{a+1} still braking hard (|a| > a_in) enters the transition
+    there instead of trying to hover (which the net does not do reliably)."""
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.0, 1.0], [1.5, 0.5, 1.0], [0.0, 0.0, 1.0]])
+    ctrl = TransitionController(
+        standin_policy, VEH, wps, params.sim, params.transition, params.minco, params.tracking
+    )
+    assert ctrl.turns[1] is Turn.OPPOSITE
+    ctrl._passed = True  # wp_0 passed
+    thrust = 4.0  # tilted full thrust: |a| well above a_in
+    x = quad.hover_state(wps[1] + [0.1, 0.0, 0.0])
+    x[quad.Q] = quad.euler_to_quat(np.array([0.0, -0.8, 0.0]))
+    assert np.linalg.norm(model_acceleration(x, thrust, VEH)) > params.transition.a_in_m_s2
+    assert ctrl._entry_due(1.0, x[None], thrust)
+    x[quad.P] = wps[1] + [-1.0, 0.0, 0.0]  # the same state 1 m before it: not yet
+    assert not ctrl._entry_due(1.0, x[None], thrust)

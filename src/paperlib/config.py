@@ -199,6 +199,17 @@ class TrackingParams(_Section):
     delay_s: NonNegFloat  #: observation delay the predictor compensates, s
 
 
+class HoldParams(_Section):
+    """Terminal hover hold (:mod:`paperlib.control.hold`) and the hover check of the metrics."""
+
+    enabled: bool  #: the flatness controller takes the final hover from the net
+    radius_m: PosFloat  #: hand over within this distance of the final waypoint, m
+    pass_radius_m: PosFloat  #: ... once the waypoint before it was passed within this, m
+    speed_m_s: PosFloat  #: ... or, that waypoint missed, once slower than this, m/s
+    check_s: PosFloat  #: a flight holds the hover if it stays near wp2 this long after arrival, s
+    check_radius_m: PosFloat  #: ... within this distance, m
+
+
 class TransitionParams(_Section):
     """MINCO transition phase between two WN&CNet flights (paper Sec. II-E, Fig. minco sketch)."""
 
@@ -261,6 +272,7 @@ class Params(_Section):
     delay_sweep: DelaySweepParams
     minco: MincoParams
     tracking: TrackingParams
+    hold: HoldParams
     transition: TransitionParams
     multi_waypoint: MultiWaypointParams
     heading: HeadingParams

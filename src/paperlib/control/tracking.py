@@ -115,9 +115,10 @@ class TrajectoryReference:
         )
 
 
-def _desired_rotation(z: np.ndarray, psi: float) -> np.ndarray:
-    """Rotation (..., 3, 3) with body z along ``z`` (..., 3) and ZYX yaw ``psi``."""
-    yc = np.array([-np.sin(psi), np.cos(psi), 0.0])
+def _desired_rotation(z: np.ndarray, psi: float | np.ndarray) -> np.ndarray:
+    """Rotation (..., 3, 3) with body z along ``z`` (..., 3) and ZYX yaw ``psi`` (broadcast)."""
+    psi = np.broadcast_to(np.asarray(psi, dtype=float), z.shape[:-1])
+    yc = np.stack([-np.sin(psi), np.cos(psi), np.zeros_like(psi)], axis=-1)
     xb = np.cross(yc, z)
     xb = xb / np.linalg.norm(xb, axis=-1, keepdims=True)
     yb = np.cross(z, xb)
@@ -175,9 +176,17 @@ class TrackingController:
         obs = np.atleast_2d(np.asarray(obs, dtype=float))
         x = self.predict(obs[:, : quad.NX])
         cmd = self.command(t, x)
-        if self._n_pred:
-            self._past.append(cmd.copy())
+        self.record(cmd)
         return cmd
+
+    def record(self, cmd: np.ndarray) -> None:
+        """Remember ``cmd`` (B, 4) as issued this period (for :meth:`predict`).
+
+        A controller that flies with other commands before handing over to this one
+        records them here, so the prediction is right from the first hand-over call.
+        """
+        if self._n_pred:
+            self._past.append(np.array(cmd, dtype=float))
 
     def command(self, t: float, x: np.ndarray) -> np.ndarray:
         """``[T_c, omega_c]`` (B, 4) for states ``x`` (B, 13) at time ``t`` (no prediction)."""
@@ -195,7 +204,8 @@ class TrackingController:
         q_e = flatness.rotmat_to_quat(R_e)  # w >= 0
         e_att = 2.0 * q_e[:, 1:]
         w_ff = flatness.flat_to_state(r.v, r.a, r.j, veh, r.psi, r.psi_dot).omega
-        omega = np.einsum("bij,j->bi", R_e, w_ff) + np.asarray(g.k_att_per_s) * e_att
+        w_ff = np.broadcast_to(w_ff, (len(x), 3))
+        omega = np.einsum("bij,bj->bi", R_e, w_ff) + np.asarray(g.k_att_per_s) * e_att
         wmax = np.asarray(veh.omega_max_rad_s)
         out = np.empty((len(x), 4))
         out[:, 0] = np.clip(thrust, veh.thrust_min_N, veh.thrust_max_N)

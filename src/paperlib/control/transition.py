@@ -466,6 +466,8 @@ class TransitionController:
                 self._passed = np.linalg.norm(v) < 0.5
             if not self._passed:
                 return False
+        if np.linalg.norm(p - w2) <= self.tp.pass_radius_m:
+            return True  # at wp_{a+1} without the criterion met: the net would hover there
         if self.turns[a + 1] is Turn.SAME:
             return float(np.linalg.norm(v)) < self.tp.v_in_m_s
         acc = model_acceleration(xh[0], thrust, self.veh)

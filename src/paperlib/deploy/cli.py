@@ -35,10 +35,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--model", default="models", help="models/ directory or a .ckpt file")
     ap.add_argument("--track", default="single", help="track7 | single | a track YAML file")
-    ap.add_argument("--params", default="params.yaml", help="vehicle parameters (params.yaml)")
+    ap.add_argument(
+        "--params",
+        default="params.yaml",
+        help="vehicle, hold, tracking (params.yaml)",
+    )
     ap.add_argument("--settings", default=None, help="deploy settings YAML (any subset of keys)")
     ap.add_argument("--url", default=None, help="udpin:HOST:PORT, udpout:..., /dev/ttyACM0:921600")
     ap.add_argument("--autopilot", default=None, choices=["px4", "ardupilot"])
+    ap.add_argument(
+        "--strategy",
+        default=None,
+        choices=["stop_and_go", "transition"],
+        help="waypoint switching (default stop_and_go; transition = paper's MINCO phase)",
+    )
     ap.add_argument("--rate-hz", type=float, default=None, help="control rate (default 100)")
     ap.add_argument("--hover-throttle", type=float, default=None, help="throttle at hover, 0..1")
     ap.add_argument("--max-time", type=float, default=None, help="flight (or dry run) time limit")
@@ -60,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         for k, v in {
             "url": args.url,
             "autopilot": args.autopilot,
+            "strategy": args.strategy,
             "rate_hz": args.rate_hz,
             "hover_throttle": args.hover_throttle,
             "max_time_s": args.max_time,
@@ -71,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = load_settings(args.settings, **overrides)
         track = load_track(args.track)
-        vehicle = config.load(args.params).vehicle.to_vehicle()
+        P = config.load(args.params)
+        vehicle = P.vehicle.to_vehicle()
         policy, ck = load_policy(args.model)
     except (OSError, ValueError) as exc:
         print(f"error: {exc}")
@@ -83,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         track,
         delay_s=float(ck["meta"].get("delay_s", 0.0)),
         log_path=args.log,
+        params=P,
     )
     out = dep.run()
     s = out.summary

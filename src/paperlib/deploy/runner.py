@@ -28,6 +28,9 @@ import numpy as np
 import pandas as pd
 
 from paperlib import quad
+from paperlib.config import Params, SimParams
+from paperlib.control.hold import TerminalHold
+from paperlib.control.transition import TransitionController
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.deploy import frames
 from paperlib.deploy.autopilot import PROFILES
@@ -86,6 +89,11 @@ class Deployment:
     delay_s : observation delay the net was trained for (checkpoint ``meta``), s.
     conn : an open pymavlink connection to use instead of ``settings.url``.
     log_path : Parquet flight log to write (and ``.summary.json`` beside it), or None.
+    params : the pipeline's ``params.yaml``: with ``hold.enabled`` the final hover is
+        handed to :class:`~paperlib.control.hold.TerminalHold`, and the ``transition``
+        strategy flies :class:`~paperlib.control.transition.TransitionController` (both
+        with the ``tracking`` gains, their predictor set to the deploy delay). None: the
+        net alone, stop-and-go.
     """
 
     def __init__(
@@ -97,14 +105,15 @@ class Deployment:
         delay_s: float = 0.0,
         conn: Any = None,
         log_path: str | Path | None = None,
+        params: Params | None = None,
     ) -> None:
         self.s, self.veh, self.track = settings, vehicle, track
         self.profile = PROFILES[settings.autopilot]
         t_max = settings.max_thrust_N if settings.max_thrust_N > 0 else vehicle.thrust_max_N
         self.curve = ThrottleCurve(vehicle.hover_thrust_N, settings.hover_throttle, t_max)
         self.switcher = WaypointSwitcher(track, settings.switch_radius_m)
-        self.ctrl = WNCNetController(policy, vehicle, *self.switcher.targets())
         self.delay = settings.delay_s if settings.delay_s >= 0 else delay_s
+        self.ctrl, self.net = self._controller(policy, params)
         self.clock = Clock(settings.time_scale)
         self.conn, self._own_conn = conn, conn is None
         self.log_path = log_path
@@ -127,6 +136,31 @@ class Deployment:
         self.last_state: StateSample | None = None
         self.params: dict[str, float] = {}
         self.trigger_s = float("nan")
+
+    def _controller(self, policy: Policy, P: Params | None) -> tuple[Any, WNCNetController]:
+        """The flight controller and the net inside it (whose targets stop-and-go sets)."""
+        s, veh, track = self.s, self.veh, self.track
+        if P is None:
+            if s.strategy != "stop_and_go":
+                raise ValueError(f"strategy {s.strategy!r} needs the pipeline parameters")
+            net = WNCNetController(policy, veh, *self.switcher.targets())
+            return net, net
+        tracking = P.tracking.model_copy(update={"delay_s": self.delay})
+        if s.strategy == "transition":
+            sp = SimParams.model_validate(
+                {**P.sim.model_dump(), "delay_s": self.delay, "control_period_s": s.period_s}
+            )
+            ctrl: Any = TransitionController(
+                policy, veh, track.points, sp, P.transition, P.minco, tracking, start=track.start
+            )
+            net = ctrl.net
+        else:
+            ctrl = net = WNCNetController(policy, veh, *self.switcher.targets())
+        if P.hold.enabled:
+            pts = track.points
+            before = pts[-2] if len(pts) > 1 else track.start
+            ctrl = TerminalHold(ctrl, veh, pts[-1], before, P.hold, tracking, s.period_s)
+        return ctrl, net
 
     # ---------------------------------------------------------------- link plumbing
     def _send(self, kind: str, fn, *args) -> None:
@@ -361,7 +395,8 @@ class Deployment:
                     phase, t_phase = ("fly" if s.dry_run else "prestream"), now
                     t_fly = now if s.dry_run else None
                 if phase == "fly" and self.switcher.update(st.x[quad.P]):
-                    self.ctrl.set_targets(*self.switcher.targets())
+                    if self.s.strategy == "stop_and_go":
+                        self.net.set_targets(*self.switcher.targets())
                     log.info("t=%.2f s: targets -> pair %d", now - t_fly, self.switcher.index)
                 obs = np.concatenate([st.x, [self._obs_thrust(now)]])[None]
                 c0 = time.perf_counter()

@@ -36,6 +36,7 @@ class DeploySettings:
     engage_timeout_s: float = 5.0  #: failsafe if offboard + armed is not reached in this time
     request_period_s: float = 0.5  #: resend mode / arm requests this often while engaging
     delay_s: float = -1.0  #: observation delay of the net input thrust; < 0 = the checkpoint's
+    strategy: str = "stop_and_go"  #: stop_and_go | transition (MINCO, paper Sec. II-E)
     switch_radius_m: float = 0.3  #: switch to the next waypoint pair within this distance
     arrival_radius_m: float = 0.2  #: the flight is done within this distance of the end
     settle_s: float = 0.5  #: ... after staying there this long
@@ -57,6 +58,10 @@ class DeploySettings:
     def __post_init__(self) -> None:
         if self.autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"autopilot must be px4 or ardupilot, got {self.autopilot!r}")
+        if self.strategy not in ("stop_and_go", "transition"):
+            raise ValueError(
+                f"strategy must be stop_and_go or transition, got {self.strategy!r}"
+            )
         if self.on_complete not in ("land", "hold"):
             raise ValueError(f"on_complete must be land or hold, got {self.on_complete!r}")
         for name in (

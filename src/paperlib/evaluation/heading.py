@@ -134,7 +134,17 @@ def run_heading(
     h = P.heading
     t0 = time.perf_counter()
     fr, net, _ = fly_two_waypoint(
-        policy, starts, wp1, wp2, veh, P.sim, h.t_max_s, settle_s=h.settle_s, headings=hd
+        policy,
+        starts,
+        wp1,
+        wp2,
+        veh,
+        P.sim,
+        h.t_max_s,
+        settle_s=h.settle_s,
+        headings=hd,
+        hold=P.hold,
+        tracking=P.tracking,
     )
     rollout_s = time.perf_counter() - t0
     e1, e2 = heading_errors(fr.t, fr.x, net, hd, h.settle_s)
@@ -143,7 +153,7 @@ def run_heading(
     cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
     arrived = np.isfinite(net.tf_s)
     ok = (
-        net.success(h.success_wp1_radius_m)
+        net.success(h.success_wp1_radius_m, P.hold.check_radius_m)
         & (e1 <= h.success_wp1_heading_deg)
         & (np.nan_to_num(e2, nan=np.inf) <= h.success_wp2_heading_deg)
     )
@@ -176,6 +186,8 @@ def run_heading(
         h.t_max_s,
         settle_s=h.settle_s,
         headings=paper.headings,
+        hold=P.hold,
+        tracking=P.tracking,
     )
     pe1, pe2 = heading_errors(pr.t, pr.x, pnet, paper.headings[None], h.settle_s)
     p_cpc = planned_metrics(ptraj, veh, P.sim.arrival_radius_m)

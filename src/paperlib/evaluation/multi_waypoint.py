@@ -28,6 +28,7 @@ import pandas as pd
 
 from paperlib import quad, sim
 from paperlib.config import Params, SimParams
+from paperlib.control.hold import TerminalHold
 from paperlib.control.moving import MovingWaypointController
 from paperlib.control.tracking import MincoReference, TrackingController, TrajectoryReference
 from paperlib.control.transition import StopAndGoController, TransitionController
@@ -104,17 +105,27 @@ def _flight(method: str, res: sim.SimResult, task: Task, sp: SimParams, tp: str,
     return Flight(method, res.t, res.x[0], tf, vmax, errs, tp, extra)
 
 
+def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams) -> Any:
+    """``ctrl`` wrapped in the terminal hover hold at the task's end (if ``hold.enabled``)."""
+    if not P.hold.enabled:
+        return ctrl
+    wps = task.waypoints
+    before = wps[-2] if len(wps) > 1 else task.start
+    veh = P.vehicle.to_vehicle()
+    return TerminalHold(ctrl, veh, wps[-1], before, P.hold, P.tracking, sp.control_period_s)
+
+
 def fly_transition(
     policy: Policy, task: Task, P: Params, sp: SimParams, t_max: float
 ) -> tuple[Flight, TransitionController]:
-    """The WN&CNet with MINCO transitions on ``task``."""
+    """The WN&CNet with MINCO transitions on ``task`` (and the terminal hold, if enabled)."""
     veh = P.vehicle.to_vehicle()
     t0 = time.perf_counter()
     ctrl = TransitionController(
         policy, veh, task.waypoints, sp, P.transition, P.minco, P.tracking, start=task.start
     )
     rollout_s = time.perf_counter() - t0
-    res = fly(ctrl, task, veh, sp, t_max)
+    res = fly(with_hold(ctrl, task, P, sp), task, veh, sp, t_max)
     tp = ctrl.tp_s
     label = f"{np.median(tp) * 1e3:.1f} ms median" if len(tp) else "-"
     f = _flight("WN&CNet + MINCO transition", res, task, sp, label, rollout_s=rollout_s)
@@ -168,8 +179,9 @@ def run_track7(policy: Policy, P: Params, sp: SimParams) -> tuple[list[Flight], 
         for r in tc.records
     ]
     sg = StopAndGoController(policy, veh, task.waypoints, switch_radius_m=P.d_tol_m)
-    res = fly(sg, task, veh, sp, mw.t_max_s)
+    res = fly(with_hold(sg, task, P, sp), task, veh, sp, mw.t_max_s)
     flights.append(_flight("WN&CNet stop-and-go", res, task, sp, "per step"))
+    m["terminal_hold"] = P.hold.enabled
     return flights, m
 
 

@@ -17,7 +17,7 @@ import pandas as pd
 from paperlib.config import Params, SimParams
 from paperlib.dataset import generate, read_dataset, trajectories
 from paperlib.dataset.generate import GenerationResult
-from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
+from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
 from paperlib.evaluation.tracks import PAPER_SIM, single_task
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.export import NumpyPolicy
@@ -58,78 +58,70 @@ def run_sim_compare(
     starts = np.stack([trajs[i].task.start for i in ids])
     wp1 = np.stack([trajs[i].task.waypoints[0] for i in ids])
     wp2 = np.stack([trajs[i].task.waypoints[1] for i in ids])
+    hp = P.hold
     t0 = time.perf_counter()
-    res, net, _ = fly_two_waypoint(policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s)
+    res, net, ctrl = fly_two_waypoint(
+        policy,
+        starts,
+        wp1,
+        wp2,
+        veh,
+        sp,
+        P.sim_compare.t_max_s,
+        hp.check_s,
+        hold=hp,
+        tracking=P.tracking,
+    )
     rollout_s = time.perf_counter() - t0
     cpc = [planned_metrics(trajs[i], veh, sp.arrival_radius_m) for i in ids]
     cpc_tf = np.array([m.tf_s[0] for m in cpc])
     cpc_err = np.array([m.wp1_err_m[0] for m in cpc])
-    ok = net.success(P.sim_compare.success_wp1_radius_m)
-    arrived = np.isfinite(net.tf_s)
-    ratio = net.tf_s / cpc_tf
+    r_wp1 = P.sim_compare.success_wp1_radius_m
     df = pd.DataFrame(
         {
             "task": ids,
             "cpc_tf_s": cpc_tf,
             "net_tf_s": net.tf_s,
-            "tf_ratio": ratio,
+            "tf_ratio": net.tf_s / cpc_tf,
             "cpc_wp1_err_m": cpc_err,
             "net_wp1_err_m": net.wp1_err_m,
             "net_vmax_m_s": net.vmax_m_s,
-            "success": ok,
+            "hover_err_m": net.hover_err_m,
+            "hold_t_s": getattr(ctrl, "t_hold", np.full(len(ids), np.nan)),
+            "success": net.success(r_wp1, hp.check_radius_m),
         }
     )
     m = {
         "n_tasks": len(ids),
         "n_planned_failed": P.sim_compare.n_tasks - len(ids),
-        "cpc_tf_mean_s": float(cpc_tf[arrived].mean()) if arrived.any() else None,
+        "terminal_hold": hp.enabled,
+        **_flight_summary(net, cpc_tf, cpc_err, r_wp1, hp.check_radius_m),
         "cpc_tf_mean_all_s": float(cpc_tf.mean()),
         "cpc_tN_mean_s": float(np.mean([trajs[i].t_final for i in ids])),
-        "net_tf_mean_s": float(net.tf_s[arrived].mean()) if arrived.any() else None,
-        "tf_ratio": float(net.tf_s[arrived].mean() / cpc_tf[arrived].mean())
-        if arrived.any()
-        else None,
-        "tf_ratio_median": float(np.nanmedian(ratio)),
-        "tf_ratio_p90": float(np.nanpercentile(ratio, 90)),
         "cpc_wp1_err_mean_m": float(cpc_err.mean()),
-        "net_wp1_err_mean_m": float(net.wp1_err_m.mean()),
-        "net_wp1_err_p90_m": float(np.percentile(net.wp1_err_m, 90)),
-        "arrival_rate": float(arrived.mean()),
-        "success_rate": float(ok.mean()),
-        "success_wp1_radius_m": P.sim_compare.success_wp1_radius_m,
+        "success_wp1_radius_m": r_wp1,
+        "hover_check_s": hp.check_s,
+        "hover_check_radius_m": hp.check_radius_m,
         "arrival_radius_m": sp.arrival_radius_m,
         "delay_s": sp.delay_s,
         "rollout_wall_s": rollout_s,
         "rollout_flights": len(ids),
     }
+    if hp.enabled:  # the same flights by the net alone (the paper's controller)
+        _, alone, _ = fly_two_waypoint(
+            policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s, hp.check_s
+        )
+        m["net_alone"] = _flight_summary(alone, cpc_tf, cpc_err, r_wp1, hp.check_radius_m)
+        df["alone_tf_s"] = alone.tf_s
+        df["alone_hover_err_m"] = alone.hover_err_m
+        df["alone_success"] = alone.success(r_wp1, hp.check_radius_m)
+    ratio = df["tf_ratio"].to_numpy()
     res_dir = Path(results_dir)
     for sub in ("metrics", "tables", "figures"):
         (res_dir / sub).mkdir(parents=True, exist_ok=True)
     (res_dir / "metrics" / "sim_compare.json").write_text(json.dumps(m, indent=2) + "\n")
     df.to_csv(res_dir / "tables" / "sim_compare_tasks.csv", index=False)
-    table = pd.DataFrame(
-        [
-            ["mean t_f, planner (CPC optimum) [s]", PAPER_SIM["cpc_tf_mean_s"], m["cpc_tf_mean_s"]],
-            ["mean t_f, WN&CNet [s]", PAPER_SIM["net_tf_mean_s"], m["net_tf_mean_s"]],
-            ["t_f ratio net / planner", 1.91 / 1.89, m["tf_ratio"]],
-            [
-                "mean wp1 error, planner [m]",
-                PAPER_SIM["cpc_wp1_err_mean_m"],
-                m["cpc_wp1_err_mean_m"],
-            ],
-            [
-                "mean wp1 error, WN&CNet [m]",
-                PAPER_SIM["net_wp1_err_mean_m"],
-                m["net_wp1_err_mean_m"],
-            ],
-            [
-                f"success (arrive, wp1 within {m['success_wp1_radius_m']} m)",
-                None,
-                m["success_rate"],
-            ],
-        ],
-        columns=["metric", "paper", "ours"],
-    )
+    table = _table(m)
     table.to_csv(res_dir / "tables" / "sim_compare.csv", index=False)
     (res_dir / "tables" / "sim_compare.md").write_text(
         table.to_markdown(index=False, floatfmt=".3f") + "\n"
@@ -139,6 +131,58 @@ def run_sim_compare(
     )
     plt.close("all")
     return m
+
+
+def _flight_summary(
+    fm: FlightMetrics, cpc_tf: np.ndarray, cpc_err: np.ndarray, r_wp1: float, r_hover: float
+) -> dict[str, Any]:
+    """The sim_compare numbers of one batch of flights against the plans."""
+    arrived = np.isfinite(fm.tf_s)
+    ratio = fm.tf_s / cpc_tf
+    any_ = bool(arrived.any())
+    return {
+        "cpc_tf_mean_s": float(cpc_tf[arrived].mean()) if any_ else None,
+        "net_tf_mean_s": float(fm.tf_s[arrived].mean()) if any_ else None,
+        "tf_ratio": float(fm.tf_s[arrived].mean() / cpc_tf[arrived].mean()) if any_ else None,
+        "tf_ratio_median": float(np.nanmedian(ratio)) if any_ else None,
+        "tf_ratio_p90": float(np.nanpercentile(ratio, 90)) if any_ else None,
+        "net_wp1_err_mean_m": float(fm.wp1_err_m.mean()),
+        "net_wp1_err_p90_m": float(np.percentile(fm.wp1_err_m, 90)),
+        "wp1_within_rate": float(np.mean(fm.wp1_err_m <= r_wp1)),
+        "arrival_rate": float(arrived.mean()),
+        "hover_held_rate": float(fm.held(r_hover).mean()),
+        "hover_err_median_m": float(np.nanmedian(fm.hover_err_m)) if any_ else None,
+        "success_rate": float(fm.success(r_wp1, r_hover).mean()),
+        "success_no_hover_rate": float(fm.success(r_wp1).mean()),
+    }
+
+
+def _table(m: dict[str, Any]) -> pd.DataFrame:
+    """Paper Sec. III-B numbers beside ours (with the terminal hold, and the net alone)."""
+    a = m.get("net_alone", {})
+    rows = [
+        ("mean t_f, planner (CPC optimum) [s]", PAPER_SIM["cpc_tf_mean_s"], "cpc_tf_mean_s"),
+        ("mean t_f, WN&CNet [s]", PAPER_SIM["net_tf_mean_s"], "net_tf_mean_s"),
+        ("t_f ratio net / planner", 1.91 / 1.89, "tf_ratio"),
+        ("mean wp1 error, WN&CNet [m]", PAPER_SIM["net_wp1_err_mean_m"], "net_wp1_err_mean_m"),
+        (f"wp1 passed within {m['success_wp1_radius_m']} m", None, "wp1_within_rate"),
+        (f"arrived within {m['arrival_radius_m']} m of wp2", None, "arrival_rate"),
+        (
+            f"hover held ({m['hover_check_s']} s within {m['hover_check_radius_m']} m)",
+            None,
+            "hover_held_rate",
+        ),
+        ("success (wp1, arrival and hover)", None, "success_rate"),
+    ]
+    ours = "ours, net + hold" if m["terminal_hold"] else "ours, net alone"
+    table = pd.DataFrame(
+        [[name, paper, m[key]] + ([a[key]] if a else []) for name, paper, key in rows],
+        columns=["metric", "paper", ours] + (["ours, net alone"] if a else []),
+    )
+    planner = ["mean wp1 error, planner [m]", PAPER_SIM["cpc_wp1_err_mean_m"]]
+    planner += [m["cpc_wp1_err_mean_m"]] * (len(table.columns) - 2)
+    table.loc[len(table)] = planner
+    return table
 
 
 def _figure(res, trajs, ids, veh, n_plot, ratio):
@@ -175,9 +219,25 @@ def run_delay_sweep(P: Params, model_dir: str | Path, results_dir: str | Path) -
     for d in P.delay_sweep.delays_s:
         sp = sim_with_delay(P.sim, d)
         res, fm, _ = fly_two_waypoint(
-            policy, task.start, task.waypoints[0], task.waypoints[1], veh, sp, P.delay_sweep.t_max_s
+            policy,
+            task.start,
+            task.waypoints[0],
+            task.waypoints[1],
+            veh,
+            sp,
+            P.delay_sweep.t_max_s,
+            P.hold.check_s,
+            hold=P.hold,
+            tracking=P.tracking,
         )
-        rows.append({"delay_s": d, "net_tf_s": fm.tf_s[0], "net_wp1_err_m": fm.wp1_err_m[0]})
+        rows.append(
+            {
+                "delay_s": d,
+                "net_tf_s": fm.tf_s[0],
+                "net_wp1_err_m": fm.wp1_err_m[0],
+                "hover_err_m": fm.hover_err_m[0],
+            }
+        )
         flights.append(res)
     df = pd.DataFrame(rows)
     df["cpc_tf_s"] = cpc.tf_s[0]
@@ -190,6 +250,8 @@ def run_delay_sweep(P: Params, model_dir: str | Path, results_dir: str | Path) -
         "net_wp1_err_m": df.net_wp1_err_m.astype(float).tolist(),
         "cpc_tf_s": float(cpc.tf_s[0]),
         "cpc_wp1_err_m": float(cpc.wp1_err_m[0]),
+        "hover_err_m": [None if not np.isfinite(v) else float(v) for v in df.hover_err_m],
+        "terminal_hold": P.hold.enabled,
         "closest_tf_delay_s": float(df.delay_s[int(np.argmin(gap))]),
     }
     res_dir = Path(results_dir)

@@ -1,0 +1,198 @@
+"""Terminal hover hold: the flatness controller takes the final hover from another controller.
+
+The WN&CNet reaches its final waypoint time-optimally but, trained on hover-to-hover
+plans whose only hover states are the exact hover at the end, it does not *stay* there
+under the 30 ms delay: a flight that arrives a few centimetres off or a little too fast
+meets states the data never showed and drifts away within about a second (README:
+Hover hold). :class:`TerminalHold` wraps any controller (net, stop-and-go, transition)
+and, once the delay-predicted state comes within ``radius_m`` of the goal (having been
+farther than twice that from it: a track may start at its goal) after passing
+the waypoint before it (within ``pass_radius_m``; or, that waypoint missed, slower than
+``speed_m_s``), hands the vehicle for good to
+:class:`~paperlib.control.tracking.TrackingController`. It tracks the minimum-jerk stop
+(:func:`stop_polynomial`, the shortest on a grid within the thrust limit) from the
+hand-over state to rest at the goal, at the heading it had at the hand-over (so a
+heading error at the arrival is kept, not fixed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from paperlib import quad, sim
+from paperlib.config import HoldParams, TrackingParams
+from paperlib.control.tracking import RefSample, TrackingController
+
+
+def stop_polynomial(head: np.ndarray, goal: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Quintic coefficients (B, 6, 3) from ``head`` (B, 3, 3) [p; v; a] to rest at ``goal``.
+
+    The minimum-jerk polynomial (a one-piece MINCO, s = 3) with ``p(0), v(0), a(0)`` of
+    ``head`` and ``p(T) = goal`` (B, 3), ``v(T) = a(T) = 0``, durations ``T`` (B,) s.
+    """
+    p0, v0, a0 = head[:, 0], head[:, 1], head[:, 2]
+    T = np.asarray(T, dtype=float)[:, None]
+    dp = goal - (p0 + v0 * T + 0.5 * a0 * T**2)
+    dv = -(v0 + a0 * T)
+    da = -a0
+    c3 = (10 * dp - 4 * dv * T + 0.5 * da * T**2) / T**3
+    c4 = (-15 * dp + 7 * dv * T - da * T**2) / T**4
+    c5 = (6 * dp - 3 * dv * T + 0.5 * da * T**2) / T**5
+    return np.stack([p0, v0, 0.5 * a0, c3, c4, c5], axis=1)
+
+
+def _derivatives(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
+    """p, v, a, j (..., 3) of quintics ``c`` (..., 6, 3) at ``tau`` (...)."""
+    k = np.arange(6)
+    out = []
+    for d in range(4):
+        fac = np.array([np.prod(np.arange(i - d + 1, i + 1)) if i >= d else 0.0 for i in k])
+        powers = np.where(k >= d, tau[..., None] ** np.maximum(k - d, 0), 0.0)
+        out.append(np.einsum("...k,...kc->...c", fac * powers, c))
+    return tuple(out)
+
+
+def stop_duration(
+    head: np.ndarray, goal: np.ndarray, veh: quad.Vehicle, thrust_share: float = 0.8
+) -> np.ndarray:
+    """Shortest duration (B,) s on a 0.05 s grid (0.2-3 s) whose stop needs at most
+    ``thrust_share`` of the vehicle's maximum thrust, or the thrust it starts with if
+    that is more (drag ignored: it only helps)."""
+    grid = np.arange(0.2, 3.0001, 0.05)
+    B = len(head)
+    best = np.full(B, grid[-1])
+    found = np.zeros(B, dtype=bool)
+    s = np.linspace(0.0, 1.0, 21)
+    a0 = head[:, 2] + [0.0, 0.0, quad.GRAVITY]
+    a_max = np.maximum(thrust_share * veh.thrust_max_N / veh.mass_kg, np.linalg.norm(a0, axis=1))
+    for T in grid:
+        c = stop_polynomial(head, goal, np.full(B, T))
+        _, _, a, _ = _derivatives(c[:, None], (s * T)[None, :].repeat(B, 0))
+        a[..., 2] += quad.GRAVITY
+        ok = np.linalg.norm(a, axis=-1).max(axis=1) <= a_max + 1e-9
+        best[ok & ~found] = T
+        found |= ok
+        if found.all():
+            break
+    return best
+
+
+class StopReference:
+    """Per-vehicle rest at ``goal`` (B, 3), entered along a stop polynomial once started."""
+
+    def __init__(self, goal: np.ndarray) -> None:
+        B = len(goal)
+        self.goal = goal
+        self.c = np.zeros((B, 6, 3))
+        self.c[:, 0] = goal
+        self.t0 = np.zeros(B)
+        self.T = np.ones(B)
+        self.psi = np.zeros(B)
+
+    def start(self, mask: np.ndarray, t: float, head: np.ndarray, veh: quad.Vehicle) -> None:
+        """Vehicles ``mask`` stop from ``head`` (n, 3, 3) at time ``t`` (s)."""
+        T = stop_duration(head, self.goal[mask], veh)
+        self.c[mask] = stop_polynomial(head, self.goal[mask], T)
+        self.t0[mask], self.T[mask] = t, T
+
+    def sample(self, t: float) -> RefSample:
+        tau = np.clip(t - self.t0, 0.0, self.T)
+        p, v, a, j = _derivatives(self.c, tau)
+        j[tau >= self.T] = 0.0  # at rest after the stop (a quintic's end jerk is not zero)
+        return RefSample(p, v, a, j, self.psi, np.zeros_like(self.psi))
+
+
+class TerminalHold:
+    """``inner`` flies until the vehicle is near and slow at ``goal``; then a position hold.
+
+    Parameters
+    ----------
+    inner : the controller flying the task (:class:`paperlib.sim.Controller`).
+    vehicle : vehicle model and limits.
+    goal : (3,) or (B, 3) final waypoint(s) to hold, m, world.
+    before : (3,) or (B, 3) the waypoint passed just before the goal, m, world.
+    hold : hand-over radius and speed (:class:`paperlib.config.HoldParams`).
+    tracking : gains and delay prediction of the hold controller.
+    control_period_s : controller period, s.
+
+    Attributes
+    ----------
+    held : (B,) True once a vehicle has been handed over (never handed back).
+    t_hold : (B,) hand-over time (NaN: not handed over), s.
+    flags : (B,) the inner controller's safe-command flags (False once held).
+    """
+
+    def __init__(
+        self,
+        inner: sim.Controller,
+        vehicle: quad.Vehicle,
+        goal: np.ndarray,
+        before: np.ndarray,
+        hold: HoldParams,
+        tracking: TrackingParams,
+        control_period_s: float,
+    ) -> None:
+        self.inner, self.veh, self.hp = inner, vehicle, hold
+        self.goal = np.atleast_2d(np.asarray(goal, dtype=float))
+        if self.goal.shape[1:] != (3,) or not np.all(np.isfinite(self.goal)):
+            raise ValueError(f"goal must be finite with shape (3,) or (B, 3), got {self.goal}")
+        self.before = np.atleast_2d(np.asarray(before, dtype=float))
+        if self.before.shape[1:] != (3,) or len(self.before) not in (1, len(self.goal)):
+            raise ValueError(f"before must match goal's shape, got {self.before.shape}")
+        self.ref = StopReference(self.goal.copy())
+        self.tracker = TrackingController(self.ref, vehicle, tracking, control_period_s)
+        self.held = np.zeros(0, dtype=bool)
+        self.passed = np.zeros(0, dtype=bool)  #: the waypoint before the goal was passed
+        self.left = np.zeros(0, dtype=bool)  #: been farther than 2 radius_m from the goal
+        self.t_hold = np.zeros(0)
+        self.flags = np.zeros(0, dtype=bool)
+        self._thrust: np.ndarray | None = None
+
+    def _setup(self, n: int) -> None:
+        if len(self.goal) not in (1, n):
+            raise ValueError(f"{len(self.goal)} goals for a batch of {n} vehicles")
+        self.ref.__init__(np.broadcast_to(self.goal, (n, 3)).copy())
+        self.held = np.zeros(n, dtype=bool)
+        self.passed = np.zeros(n, dtype=bool)
+        self.left = np.zeros(n, dtype=bool)
+        self.t_hold = np.full(n, np.nan)
+
+    def __call__(self, t: float, obs: np.ndarray) -> np.ndarray:
+        obs = np.atleast_2d(np.asarray(obs, dtype=float))
+        if len(self.held) != len(obs):
+            self._setup(len(obs))
+        x = self.tracker.predict(obs[:, : quad.NX])
+        finite = np.all(np.isfinite(x), axis=1)
+        with np.errstate(invalid="ignore"):
+            dist = np.linalg.norm(x[:, quad.P] - self.ref.goal, axis=1)
+            self.left |= dist > 2 * self.hp.radius_m
+            near = self.left & (dist <= self.hp.radius_m)
+            slow = np.linalg.norm(x[:, quad.V], axis=1) <= self.hp.speed_m_s
+            d_before = np.linalg.norm(x[:, quad.P] - self.before, axis=1)
+            self.passed |= d_before <= self.hp.pass_radius_m
+        new = near & (self.passed | slow) & finite & ~self.held
+        if np.any(new):
+            self.held |= new
+            self.t_hold[new] = t
+            xn = x[new]
+            u = np.zeros((len(xn), quad.NU))
+            u[:, 0] = obs[new, quad.NX] if self._thrust is None else self._thrust[new]
+            acc = quad.f_numpy(xn, u, self.veh)[:, quad.V]
+            self.ref.start(new, t, np.stack([xn[:, quad.P], xn[:, quad.V], acc], axis=1), self.veh)
+            self.ref.psi[new] = quad.quat_yaw(xn[:, quad.Q])
+        if np.all(self.held):
+            cmd = np.zeros((len(obs), 4))
+            self.flags = np.zeros(len(obs), dtype=bool)
+        else:
+            cmd = np.array(self.inner(t, obs), dtype=float)
+            self.flags = np.array(getattr(self.inner, "flags", np.zeros(len(obs), dtype=bool)))
+        h = self.held
+        if np.any(h):
+            xs = np.where(finite[:, None], x, quad.hover_state(np.zeros(3)))
+            cmd[h] = self.tracker.command(t, xs)[h]
+            lost = h & ~finite  # a held vehicle with a broken observation: safe command
+            cmd[lost] = [self.veh.hover_thrust_N, 0.0, 0.0, 0.0]
+            self.flags = self.flags & ~h | lost
+        self.tracker.record(cmd)
+        self._thrust = cmd[:, 0].copy()  # thrust follows the command (the predictor's model)
+        return cmd

@@ -1,0 +1,137 @@
+"""Terminal hover hold (paperlib.control.hold) and the hover error of the metrics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from paperlib import config, quad, sim
+from paperlib.control.hold import TerminalHold, _derivatives, stop_duration, stop_polynomial
+from paperlib.control.tracking import RefSample, TrackingController
+from paperlib.evaluation.metrics import path_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+P = config.load(ROOT / "params.yaml")
+VEH = P.vehicle.to_vehicle()
+SP = P.sim
+GOAL = np.array([0.0, 0.0, 1.0])
+
+
+class Point:
+    """Rest at ``p``: a reference for an inner controller that flies through the goal."""
+
+    def __init__(self, p) -> None:
+        self.p = np.asarray(p, dtype=float)
+
+    def sample(self, t: float) -> RefSample:
+        z = np.zeros(3)
+        return RefSample(self.p, z, z, z)
+
+
+def overshooter() -> TrackingController:
+    """Flies from (1.5, 0, 1) towards (-1, 0, 1), through the goal at about 3 m/s."""
+    return TrackingController(Point([-1.0, 0.0, 1.0]), VEH, P.tracking, SP.control_period_s)
+
+
+def test_stop_polynomial_boundary_conditions_and_derivatives() -> None:
+    rng = np.random.default_rng(0)
+    head = rng.normal(size=(5, 3, 3))
+    goal = rng.normal(size=(5, 3))
+    T = rng.uniform(0.3, 2.0, 5)
+    c = stop_polynomial(head, goal, T)
+    p0, v0, a0, _ = _derivatives(c, np.zeros(5))
+    pT, vT, aT, _ = _derivatives(c, T)
+    np.testing.assert_allclose(np.stack([p0, v0, a0], axis=1), head, atol=1e-12)
+    np.testing.assert_allclose(pT, goal, atol=1e-9)
+    np.testing.assert_allclose(np.stack([vT, aT]), 0.0, atol=1e-9)
+    tau, h = 0.5 * T, 1e-6  # each derivative is the finite difference of the one before
+    lo, hi = _derivatives(c, tau - h), _derivatives(c, tau + h)
+    for k in range(3):
+        np.testing.assert_allclose(
+            (hi[k] - lo[k]) / (2 * h), _derivatives(c, tau)[k + 1], rtol=1e-5, atol=1e-5
+        )
+
+
+def test_stop_duration_is_the_shortest_within_the_thrust_bound() -> None:
+    head = np.array([[[0.3, 0.0, 1.0], [3.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
+    T = stop_duration(head, GOAL[None], VEH)[0]
+    a_max = 0.8 * VEH.thrust_max_N / VEH.mass_kg
+
+    def peak(T_: float) -> float:
+        c = stop_polynomial(head, GOAL[None], np.array([T_]))
+        s = np.linspace(0, T_, 201)
+        a = _derivatives(c[:, None], s[None])[2][0]
+        a[:, 2] += quad.GRAVITY
+        return float(np.linalg.norm(a, axis=1).max())
+
+    assert peak(T) <= a_max * 1.01
+    assert peak(T - 0.05) > a_max  # one grid step shorter breaks the bound
+
+
+def test_hold_stops_a_vehicle_that_would_fly_through_the_goal() -> None:
+    x0 = quad.hover_state(np.array([1.5, 0.0, 1.0]))
+    free = sim.simulate(x0, overshooter(), VEH, SP, 4.0)
+    assert np.linalg.norm(free.x[0, -1, :3] - GOAL) > 0.9  # without the hold: ends at -1
+    ctrl = TerminalHold(
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), P.hold, P.tracking, SP.control_period_s
+    )
+    res = sim.simulate(x0, ctrl, VEH, SP, 4.0)
+    d = np.linalg.norm(res.x[0, :, :3] - GOAL, axis=1)
+    k = int(np.searchsorted(res.t, ctrl.t_hold[0]))
+    assert ctrl.held[0] and d[k] <= P.hold.radius_m + 0.05
+    assert np.array_equal(res.cmd[0, : k - 5], free.cmd[0, : k - 5])  # the inner flew until then
+    assert d[-1] < 0.02 and np.linalg.norm(res.x[0, -1, quad.V]) < 0.05
+    assert d[k:].max() < 0.6  # it stopped, with a bounded excursion (about 3 m/s at entry)
+
+
+def test_hold_waits_for_the_waypoint_before_the_goal_and_for_leaving_the_goal() -> None:
+    # The 'before' waypoint is never passed and the vehicle is fast near the goal: no hold.
+    x0 = quad.hover_state(np.array([1.5, 0.0, 1.0]))
+    ctrl = TerminalHold(
+        overshooter(), VEH, GOAL, np.array([5.0, 5.0, 1.0]), P.hold, P.tracking, SP.control_period_s
+    )
+    sim.simulate(x0, ctrl, VEH, SP, 1.0)
+    assert not ctrl.held[0]
+    # A track that starts at its goal (the flower) is not held at the start.
+    ctrl = TerminalHold(
+        TrackingController(Point(GOAL), VEH, P.tracking), VEH, GOAL, GOAL, P.hold, P.tracking, 0.01
+    )
+    sim.simulate(quad.hover_state(GOAL), ctrl, VEH, SP, 0.5)
+    assert not ctrl.held[0]
+
+
+def test_held_vehicle_with_a_nan_observation_gets_the_safe_command() -> None:
+    ctrl = TerminalHold(
+        overshooter(), VEH, np.stack([GOAL, GOAL]), np.stack([GOAL, GOAL]), P.hold, P.tracking, 0.01
+    )
+    obs = np.concatenate(
+        [np.stack([quad.hover_state(GOAL + np.array([1.2, 0, 0]))] * 2), [[1.9], [1.9]]], 1
+    )
+    ctrl(0.0, obs)  # far from the goal: leaves it
+    obs[:, :3] = GOAL + np.array([0.1, 0.0, 0.0])
+    ctrl(0.01, obs)
+    assert ctrl.held.all()
+    obs[1, 0] = np.nan
+    cmd = ctrl(0.02, obs)
+    assert np.all(np.isfinite(cmd)) and list(ctrl.flags) == [False, True]
+    np.testing.assert_allclose(cmd[1], [VEH.hover_thrust_N, 0, 0, 0])
+
+
+def test_hover_error_is_the_largest_distance_in_the_window_after_arrival() -> None:
+    t = np.arange(0.0, 3.0, 0.01)
+    x = np.zeros((1, len(t), quad.NX))
+    x[..., quad.Q] = [1, 0, 0, 0]
+    x[0, :, 0] = 2.0 - t  # reaches the goal (x = 0) at t = 2 and stops there
+    x[0, t >= 2.0, 0] = 0.0
+    x[0, t >= 2.2, 0] = 0.25  # a jump away after arriving (window 1.8-2.4 s)
+    wp1, wp2 = np.array([1.0, 0.0, 0.0]), np.zeros(3)
+    fm = path_metrics(t, x, wp1, wp2, 0.2, check_s=0.6)
+    assert fm.tf_s[0] == pytest.approx(1.8, abs=1e-6)
+    assert fm.hover_err_m[0] == pytest.approx(0.25)
+    assert fm.held(0.3)[0] and not fm.held(0.2)[0]
+    assert fm.success(0.3, 0.3)[0] and not fm.success(0.3, 0.2)[0]
+    # The record ends before the window does: unknown, not held.
+    fm = path_metrics(t, x, wp1, wp2, 0.2, check_s=5.0)
+    assert np.isnan(fm.hover_err_m[0]) and not fm.held(0.3)[0]
