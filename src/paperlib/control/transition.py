@@ -401,6 +401,7 @@ class TransitionController:
         self._t_end = np.inf
         self._next_pair = 0
         self._started = False
+        self._last_mode = Mode.NET
 
     # ------------------------------------------------------------------ helpers
     def _estimate(self, obs: np.ndarray) -> np.ndarray:
@@ -500,7 +501,13 @@ class TransitionController:
             cmd = self.net(t, obs)
         if self._n_pred:
             self._past.append(cmd.copy())
+        self._last_mode = self.mode
         return cmd
+
+    @property
+    def flags(self) -> np.ndarray:
+        """(1,) True where the last call fell back to the net's safe command."""
+        return self.net.flags if self._last_mode is Mode.NET else np.zeros(1, dtype=bool)
 
     @property
     def tp_s(self) -> np.ndarray:
