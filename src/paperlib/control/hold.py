@@ -103,7 +103,7 @@ class StopReference:
 
 
 class TerminalHold:
-    """``inner`` flies until the vehicle is near and slow at ``goal``; then a position hold.
+    """``inner`` flies until the vehicle nears ``goal``; then the tracked stop holds it there.
 
     Parameters
     ----------
@@ -151,7 +151,7 @@ class TerminalHold:
     def _setup(self, n: int) -> None:
         if len(self.goal) not in (1, n):
             raise ValueError(f"{len(self.goal)} goals for a batch of {n} vehicles")
-        self.ref.__init__(np.broadcast_to(self.goal, (n, 3)).copy())
+        self.ref = self.tracker.ref = StopReference(np.broadcast_to(self.goal, (n, 3)).copy())
         self.held = np.zeros(n, dtype=bool)
         self.passed = np.zeros(n, dtype=bool)
         self.left = np.zeros(n, dtype=bool)

@@ -59,9 +59,7 @@ class DeploySettings:
         if self.autopilot not in ("px4", "ardupilot"):
             raise ValueError(f"autopilot must be px4 or ardupilot, got {self.autopilot!r}")
         if self.strategy not in ("stop_and_go", "transition"):
-            raise ValueError(
-                f"strategy must be stop_and_go or transition, got {self.strategy!r}"
-            )
+            raise ValueError(f"strategy must be stop_and_go or transition, got {self.strategy!r}")
         if self.on_complete not in ("land", "hold"):
             raise ValueError(f"on_complete must be land or hold, got {self.on_complete!r}")
         for name in (
