@@ -41,14 +41,19 @@ def stop_polynomial(head: np.ndarray, goal: np.ndarray, T: np.ndarray) -> np.nda
     return np.stack([p0, v0, 0.5 * a0, c3, c4, c5], axis=1)
 
 
+_K = np.arange(6)
+#: _FALLING[d, k] = k! / (k - d)! (0 for k < d): the d-th derivative's factor of tau^k.
+_FALLING = np.array(
+    [[np.prod(np.arange(k - d + 1, k + 1)) if k >= d else 0.0 for k in _K] for d in range(4)]
+)
+
+
 def _derivatives(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
     """p, v, a, j (..., 3) of quintics ``c`` (..., 6, 3) at ``tau`` (...)."""
-    k = np.arange(6)
     out = []
     for d in range(4):
-        fac = np.array([np.prod(np.arange(i - d + 1, i + 1)) if i >= d else 0.0 for i in k])
-        powers = np.where(k >= d, tau[..., None] ** np.maximum(k - d, 0), 0.0)
-        out.append(np.einsum("...k,...kc->...c", fac * powers, c))
+        powers = tau[..., None] ** np.maximum(_K - d, 0)  # the factor is 0 where k < d
+        out.append(np.einsum("...k,...kc->...c", _FALLING[d] * powers, c))
     return tuple(out)
 
 
@@ -147,6 +152,22 @@ class TerminalHold:
         self.t_hold = np.zeros(0)
         self.flags = np.zeros(0, dtype=bool)
         self._thrust: np.ndarray | None = None
+
+    @classmethod
+    def for_track(
+        cls,
+        inner: sim.Controller,
+        vehicle: quad.Vehicle,
+        start: np.ndarray,
+        points: np.ndarray,
+        hold: HoldParams,
+        tracking: TrackingParams,
+        control_period_s: float,
+    ) -> TerminalHold:
+        """The hold at the last of ``points`` (K, 3), flown from ``start`` (3,) through them."""
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        before = points[-2] if len(points) > 1 else start
+        return cls(inner, vehicle, points[-1], before, hold, tracking, control_period_s)
 
     def _setup(self, n: int) -> None:
         if len(self.goal) not in (1, n):

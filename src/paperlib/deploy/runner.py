@@ -157,9 +157,9 @@ class Deployment:
         else:
             ctrl = net = WNCNetController(policy, veh, *self.switcher.targets())
         if P.hold.enabled:
-            pts = track.points
-            before = pts[-2] if len(pts) > 1 else track.start
-            ctrl = TerminalHold(ctrl, veh, pts[-1], before, P.hold, tracking, s.period_s)
+            ctrl = TerminalHold.for_track(
+                ctrl, veh, track.start, track.points, P.hold, tracking, s.period_s
+            )
         return ctrl, net
 
     # ---------------------------------------------------------------- link plumbing

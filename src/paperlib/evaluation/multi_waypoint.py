@@ -109,10 +109,10 @@ def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams) -> Any:
     """``ctrl`` wrapped in the terminal hover hold at the task's end (if ``hold.enabled``)."""
     if not P.hold.enabled:
         return ctrl
-    wps = task.waypoints
-    before = wps[-2] if len(wps) > 1 else task.start
     veh = P.vehicle.to_vehicle()
-    return TerminalHold(ctrl, veh, wps[-1], before, P.hold, P.tracking, sp.control_period_s)
+    return TerminalHold.for_track(
+        ctrl, veh, task.start, task.waypoints, P.hold, P.tracking, sp.control_period_s
+    )
 
 
 def fly_transition(
