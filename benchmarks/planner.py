@@ -2,7 +2,7 @@
 
 Writes ``results/metrics/planner_bench.json`` (and a per-task CSV beside the tables).
 
-    python benchmarks/planner.py                  # defaults below, ~20-30 min on 2 cores
+    python benchmarks/planner.py                  # defaults below, ~15 min on 2 cores
     python benchmarks/planner.py --n-fast 20 --n-cpc 5 --n-mean 0   # quick look
 
 Timing runs in this process on one core (the per-task wall time includes any per-task
@@ -63,6 +63,12 @@ def main() -> None:
     ap.add_argument("--n-cpc", type=int, default=20, help="of those, also solved by CPC")
     ap.add_argument("--n-mean", type=int, default=1000, help="tasks for the mean optimal time")
     ap.add_argument("--min-leg", type=float, default=1.0, help="minimum leg length, m")
+    ap.add_argument(
+        "--cpc-tol",
+        type=float,
+        default=1e-8,
+        help="IPOPT tol of the CPC solves (README: Planner); the multi-phase uses params.yaml",
+    )
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: one per core)")
     ap.add_argument("--out", default="results")
     ap.add_argument("--note", default="", help="free text stored with the results (machine load)")
@@ -70,7 +76,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     mp = MultiPhasePlanner(veh, P.planner, P.d_tol_m)
-    cpc = CPCPlanner(veh, P.planner, P.d_tol_m)
+    cpc = CPCPlanner(veh, P.planner.model_copy(update={"tol": a.cpc_tol}), P.d_tol_m)
     rows = []
     compile_s = 0.0
     for i in range(a.n_fast):
@@ -148,6 +154,7 @@ def main() -> None:
         "fast_compile_total_s": compile_s,
         "fast_compiled_node_counts": int(df.fast_compiled.sum()),
         "n_cpc": len(cold),
+        "cpc_tol": a.cpc_tol,
         "cpc_cold_median_s": float(cold.cpc_cold_wall_s.median()) if len(cold) else None,
         "cpc_cold_success_rate": float(cold.cpc_cold_ok.mean()) if len(cold) else None,
         "cpc_cold_gap_median": float(np.median(cold_gap)) if len(cold_gap) else None,
@@ -156,6 +163,9 @@ def main() -> None:
         "cpc_warm_gap_median": float(np.median(gap)) if len(gap) else None,
         "cpc_warm_gap_max": float(np.max(np.abs(gap))) if len(gap) else None,
         "cpc_warm_median_s": float(both.cpc_warm_wall_s.median()) if len(both) else None,
+        "cpc_warm_success_rate": (
+            float(df.cpc_warm_ok.dropna().astype(bool).mean()) if "cpc_warm_ok" in df else None
+        ),
         "track7_solve_s": fast7_solve_s,
         "track7_first_solve_s": fast7_s,
         "track7_tf_s": fast7.t_final,

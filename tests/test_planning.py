@@ -113,6 +113,19 @@ def test_validation_catches_a_tampered_trajectory(fast: Trajectory) -> None:
     assert any("re-integration" in p for p in validate(bad, VEH, D_TOL, 0.02))
 
 
+def test_validation_catches_a_missed_waypoint_and_no_hover_end(fast: Trajectory) -> None:
+    moved = Task(
+        TASK.start, TASK.waypoints + np.array([[0.0, 0.5, 0.0], [0.0, 0.0, 0.0]]), name="moved"
+    )
+    assert any(
+        "waypoint 1 missed" in p
+        for p in validate(dataclasses.replace(fast, task=moved), VEH, D_TOL, 0.02)
+    )
+    x = fast.x.copy()
+    x[-1, quad.V] = [0.5, 0.0, 0.0]  # the last node no longer at rest
+    assert "does not end at rest" in validate(dataclasses.replace(fast, x=x), VEH, D_TOL, 0.02)
+
+
 def test_save_load_and_resample(fast: Trajectory, tmp_path) -> None:
     fast.save(tmp_path / "t.npz")
     back = Trajectory.load(tmp_path / "t.npz")

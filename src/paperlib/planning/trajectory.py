@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from paperlib import quad
@@ -145,6 +147,12 @@ class Trajectory:
             )
 
 
+@functools.lru_cache(maxsize=64)
+def _open_loop(veh: quad.Vehicle, n_steps: int) -> ca.Function:
+    """CasADi function (x0, U (4, n), dt (n,)) -> states (13, n) after each RK4 step."""
+    return quad.rk4_casadi(veh, 1).mapaccum("open_loop", n_steps)
+
+
 def validate(
     traj: Trajectory,
     veh: quad.Vehicle,
@@ -165,16 +173,15 @@ def validate(
     dts = np.diff(traj.t)
     if np.any(dts <= 0):
         return ["node times are not increasing"]
-    # Re-integrate the whole flight open loop, densely.
-    x = traj.x[0].copy()
-    dense = [x[:3].copy()]
-    err = 0.0
-    for k in range(len(traj.u)):
-        h = dts[k] / substeps
-        for _ in range(substeps):
-            x = quad.rk4_numpy(x, traj.u[k], h, veh)
-            dense.append(x[:3].copy())
-        err = max(err, float(np.linalg.norm(x[:3] - traj.x[k + 1, :3])))
+    # Re-integrate the whole flight open loop, densely (one compiled call).
+    n = len(traj.u)
+    steps = _open_loop(veh, n * substeps)
+    xs = steps(
+        traj.x[0], np.repeat(traj.u, substeps, axis=0).T, np.repeat(dts / substeps, substeps)
+    )
+    xs = np.asarray(xs).T  # (n * substeps, 13): state after each fine step
+    dense = np.vstack([traj.x[0, :3], xs[:, :3]])
+    err = float(np.max(np.linalg.norm(xs[substeps - 1 :: substeps, :3] - traj.x[1:, :3], axis=1)))
     if err > tol_m:
         problems.append(f"re-integration position error {err:.3g} m > {tol_m} m")
     slack = 1e-5
