@@ -2,7 +2,7 @@
 
 Writes ``results/metrics/planner_bench.json`` (and a per-task CSV beside the tables).
 
-    python benchmarks/planner.py                  # defaults below, ~15 min on 2 cores
+    python benchmarks/planner.py                  # defaults below, ~25 min on 2 cores
     python benchmarks/planner.py --n-fast 20 --n-cpc 5 --n-mean 0   # quick look
 
 Timing runs in this process on one core (the per-task wall time includes any per-task
