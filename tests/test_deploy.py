@@ -460,8 +460,9 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
     assert np.isfinite(ref.tf_s) and len(tc.records) == 1
     fence = {"geofence_min_m": (-1.0, -2.0, 0.0), "geofence_max_m": (7.0, 2.0, 2.0)}
     track = Track(start, wps[:-1], wps[-1])
-    out, _ = fly(standin_policy, track=track, max_time_s=10.0, params=P, strategy="transition",
-                 **fence)  # fmt: skip
+    out, _ = fly(
+        standin_policy, track=track, max_time_s=10.0, params=P, strategy="transition", **fence
+    )
     _print("transition", out.summary)
     assert out.reason is EndReason.COMPLETED, out.message
     errs = np.array(out.summary["waypoint_error_m"])
