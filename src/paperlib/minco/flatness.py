@@ -18,7 +18,8 @@ and the tilt rate follows from ``f' = j + d_h a``: ``z_b' = (I - z_b z_b^T) f' /
 Unequal ``d_x != d_y`` is not supported (the map is then implicit); :func:`check_drag`
 raises.
 
-Forward/backward pairs return values with gradients for the MINCO penalties.
+:class:`FlatTerms` gives thrust, tilt and tilt rate with their gradients for the MINCO
+penalties.
 All arrays broadcast over leading axes ``...``; world frame z up, body frame FLU.
 """
 
@@ -42,7 +43,17 @@ def check_drag(veh: Vehicle) -> tuple[float, float]:
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum(a * b, axis=-1)
+    return np.einsum("...i,...i->...", a, b)
+
+
+def _thrust_parts(v: np.ndarray, a: np.ndarray, veh: Vehicle) -> tuple[np.ndarray, ...]:
+    """``f``, ``|f|`` (..., 1), ``z_b`` and the thrust T (...) of the module's flatness map."""
+    dh, dd = check_drag(veh)
+    v = np.asarray(v, dtype=float)
+    f = np.asarray(a, dtype=float) + GRAVITY * E3 + dh * v
+    nf = np.sqrt(_dot(f, f))[..., None]
+    z = f / nf
+    return f, nf, z, veh.mass_kg * (nf[..., 0] + dd * _dot(z, v))
 
 
 def thrust_vector(v: np.ndarray, a: np.ndarray, veh: Vehicle) -> tuple[np.ndarray, ...]:
@@ -58,56 +69,59 @@ def thrust_vector(v: np.ndarray, a: np.ndarray, veh: Vehicle) -> tuple[np.ndarra
     z_b : (..., 3) body z axis, world frame.
     thrust : (...) collective thrust T, N.
     """
-    dh, dd = check_drag(veh)
-    f = np.asarray(a, dtype=float) + GRAVITY * E3 + dh * np.asarray(v, dtype=float)
-    nf = np.linalg.norm(f, axis=-1)
-    z = f / nf[..., None]
-    return f, z, veh.mass_kg * (nf + dd * _dot(z, v))
+    f, _, z, thrust = _thrust_parts(v, a, veh)
+    return f, z, thrust
 
 
-def thrust_and_grad(v: np.ndarray, a: np.ndarray, veh: Vehicle) -> tuple[np.ndarray, ...]:
-    """Collective thrust T (...) in N and its gradients ``dT/dv``, ``dT/da`` (..., 3)."""
-    dh, dd = check_drag(veh)
-    f, z, thrust = thrust_vector(v, a, veh)
-    nf = np.linalg.norm(f, axis=-1)[..., None]
-    zv = _dot(z, v)[..., None]
-    # T/m = |f| + dd (f.v)/|f|
-    g_f = z + dd * (v - zv * z) / nf
-    ga = veh.mass_kg * g_f
-    gv = veh.mass_kg * (dh * g_f + dd * z)
-    return thrust, gv, ga
+class FlatTerms:
+    """Thrust, tilt and tilt rate along flat outputs, with gradients on demand.
 
+    The values share one evaluation of the flatness map; each ``*_grad`` method gives the
+    gradients of one of them, so a penalty computes only those of its active constraints.
 
-def tilt_cos_and_grad(v: np.ndarray, a: np.ndarray, veh: Vehicle) -> tuple[np.ndarray, ...]:
-    """Cosine of the tilt angle ``z_b . e3`` (...) and its gradients w.r.t. v and a (..., 3)."""
-    dh, _ = check_drag(veh)
-    f, z, _ = thrust_vector(v, a, veh)
-    nf = np.linalg.norm(f, axis=-1)[..., None]
-    cz = z[..., 2]
-    g_f = (E3 - cz[..., None] * z) / nf
-    return cz, dh * g_f, g_f
+    Parameters
+    ----------
+    v, a, j : (..., 3) velocity, acceleration and jerk, world frame.
+    veh : vehicle (mass, drag; ``d_x == d_y``).
 
-
-def tilt_rate_sq_and_grad(
-    v: np.ndarray, a: np.ndarray, j: np.ndarray, veh: Vehicle
-) -> tuple[np.ndarray, ...]:
-    """Squared tilt rate ``omega_x^2 + omega_y^2 = |z_b'|^2`` (rad^2/s^2) and gradients.
-
-    Returns
-    -------
-    h : (...) ``|(I - z z^T) f'|^2 / |f|^2`` with ``f' = j + d_h a``.
-    gv, ga, gj : (..., 3) gradients w.r.t. v, a and j.
+    Attributes
+    ----------
+    thrust : (...) collective thrust T, N.
+    tilt_cos : (...) cosine of the tilt angle, ``z_b . e3``.
+    tilt_rate_sq : (...) ``omega_x^2 + omega_y^2 = |z_b'|^2 = |(I - z z^T) f'|^2 / |f|^2``
+        with ``f' = j + d_h a``, rad^2/s^2.
     """
-    dh, _ = check_drag(veh)
-    f = np.asarray(a, dtype=float) + GRAVITY * E3 + dh * np.asarray(v, dtype=float)
-    fd = np.asarray(j, dtype=float) + dh * np.asarray(a, dtype=float)
-    n = _dot(f, f)[..., None]
-    s = _dot(f, fd)[..., None]
-    fd2 = _dot(fd, fd)[..., None]
-    h = fd2 / n - s * s / (n * n)
-    g_fd = 2.0 * (fd - s * f / n) / n
-    g_f = (-2.0 * fd2 * f - 2.0 * s * fd) / (n * n) + 4.0 * s * s * f / (n * n * n)
-    return h[..., 0], dh * g_f, g_f + dh * g_fd, g_fd
+
+    def __init__(self, v: np.ndarray, a: np.ndarray, j: np.ndarray, veh: Vehicle) -> None:
+        self._dh, self._dd = check_drag(veh)
+        self._m = veh.mass_kg
+        self._v = np.asarray(v, dtype=float)
+        self._f, self._nf, self._z, self.thrust = _thrust_parts(v, a, veh)
+        self.tilt_cos = self._z[..., 2]
+        self._fd = np.asarray(j, dtype=float) + self._dh * np.asarray(a, dtype=float)
+        self._n = self._nf * self._nf
+        self._s = _dot(self._f, self._fd)[..., None]
+        self._fd2 = _dot(self._fd, self._fd)[..., None]
+        self.tilt_rate_sq = (self._fd2 / self._n - self._s * self._s / (self._n * self._n))[..., 0]
+
+    def thrust_grad(self) -> tuple[np.ndarray, np.ndarray]:
+        """``dT/dv``, ``dT/da`` (..., 3); ``T/m = |f| + dd (f.v)/|f|``."""
+        z, dd = self._z, self._dd
+        zv = _dot(z, self._v)[..., None]
+        g_f = z + dd * (self._v - zv * z) / self._nf
+        return self._m * (self._dh * g_f + dd * z), self._m * g_f
+
+    def tilt_cos_grad(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gradients of :attr:`tilt_cos` w.r.t. v and a (..., 3)."""
+        g_f = (E3 - self.tilt_cos[..., None] * self._z) / self._nf
+        return self._dh * g_f, g_f
+
+    def tilt_rate_sq_grad(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gradients of :attr:`tilt_rate_sq` w.r.t. v, a and j (..., 3)."""
+        f, fd, n, s = self._f, self._fd, self._n, self._s
+        g_fd = 2.0 * (fd - s * f / n) / n
+        g_f = (-2.0 * self._fd2 * f - 2.0 * s * fd) / (n * n) + 4.0 * s * s * f / (n * n * n)
+        return self._dh * g_f, g_f + self._dh * g_fd, g_fd
 
 
 def rotmat_to_quat(R: np.ndarray) -> np.ndarray:

@@ -10,7 +10,8 @@ intermediate waypoints ``q_1..q_{M-1}`` (passed at the piece junctions) and the 
 ``T``, the minimum-jerk coefficients solve the linear system ``A(T) c = b(q)`` (paper of
 Wang et al., Thm. 2 and eq. (19)): 3 head rows, per junction one waypoint row and five
 continuity rows (derivatives 0..4), 3 tail rows. ``A`` is banded (here 8 sub- and 2
-super-diagonals) and is solved with :func:`scipy.linalg.solve_banded`.
+super-diagonals), assembled directly in LAPACK band storage and factored once (``dgbtrf``);
+the same factors give the coefficients and the adjoint solve (``dgbtrs``).
 
 Gradients (Wang et al., Sec. V-B, eq. (55)-(57)). For a cost ``J(c, T)`` with partials
 ``dJ/dc`` and ``dJ/dT|_c``, the adjoint ``G = A^{-T} dJ/dc`` (one extra banded solve) gives
@@ -25,10 +26,11 @@ Units: positions in m, times in s, world frame (z up).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from math import factorial
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg import lapack
 
 NCOEF = 6  #: coefficients per piece and axis (quintic, s = 3)
 LOWER, UPPER = 8, 2  #: band widths of A with this row ordering
@@ -40,6 +42,12 @@ _FACT = np.array(
     [[factorial(k) / factorial(k - d) if k >= d else 0.0 for k in range(NCOEF)] for d in range(7)]
 )
 _EXP = np.maximum(_K - _D, 0)
+# Jerk energy of a piece per axis: [c3 c4 c5] (_JERK_GRAM * T**_JERK_POW) [c3 c4 c5]^T, and
+# the jerk at its end: (_JERK_END * T**_JERK_END_POW) . [c3 c4 c5].
+_JERK_GRAM = np.array([[36.0, 72.0, 120.0], [72.0, 192.0, 360.0], [120.0, 360.0, 720.0]])
+_JERK_POW = np.array([[1, 2, 3], [2, 3, 4], [3, 4, 5]])
+_JERK_END = np.array([6.0, 24.0, 60.0])
+_JERK_END_POW = np.array([0, 1, 2])
 
 
 def basis(t: np.ndarray | float, nd: int = 6) -> np.ndarray:
@@ -58,34 +66,60 @@ def basis(t: np.ndarray | float, nd: int = 6) -> np.ndarray:
     return _FACT[:nd] * t ** _EXP[:nd]
 
 
-def _system_matrix(T: np.ndarray) -> np.ndarray:
-    """Dense ``A(T)`` (6M, 6M) of the minimum-jerk system, row layout in the module doc."""
-    M = len(T)
+#: Basis row of each of the six rows of a junction: the waypoint, then derivatives 0..4.
+_JUNCTION_ROWS = np.array([0, 0, 1, 2, 3, 4])
+
+
+@lru_cache(maxsize=128)
+def _band_layout(M: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """LAPACK ``dgbtrf`` band storage of ``A`` for ``M`` pieces, T-dependent slots empty.
+
+    ``A[i, j]`` lives at ``ab[LOWER + UPPER + i - j, j]`` (the first ``LOWER`` rows are
+    room for the fill-in of the pivoted LU). Returns the template (read-only) and the band
+    (row, column) of every entry that depends on the durations, in the order of
+    :meth:`Minco.from_waypoints`: per junction its six rows by six columns, then the
+    three tail rows by six columns.
+    """
     n = NCOEF * M
-    A = np.zeros((n, n))
-    A[0, 0], A[1, 1], A[2, 2] = 1.0, 1.0, 2.0
-    Bs = basis(T, 5)  # (M, 5, 6): derivatives 0..4 at the end of each piece
-    fact = np.array([1.0, 1.0, 2.0, 6.0, 24.0])
+    ab = np.zeros((2 * LOWER + UPPER + 1, n))
+    off = LOWER + UPPER
+    for k, v in enumerate((1.0, 1.0, 2.0)):  # head: p, v, a at t = 0
+        ab[off, k] = v
+    rows, cols = [], []
     for i in range(M - 1):
         r, c = 3 + 6 * i, 6 * i
-        A[r, c : c + 6] = Bs[i, 0]
-        A[r + 1 : r + 6, c : c + 6] = Bs[i]
-        A[r + 1 : r + 6, c + 6 : c + 11] = -np.diag(fact)
-    A[n - 3 :, n - 6 :] = Bs[-1, :3]
-    return A
+        for d, f in enumerate((1.0, 1.0, 2.0, 6.0, 24.0)):  # -beta^(d)(0) of piece i+1
+            ab[off + (r + 1 + d) - (c + 6 + d), c + 6 + d] = -f
+        rr, cc = np.meshgrid(np.arange(r, r + 6), np.arange(c, c + 6), indexing="ij")
+        rows.append(rr.ravel())
+        cols.append(cc.ravel())
+    rr, cc = np.meshgrid(np.arange(n - 3, n), np.arange(n - 6, n), indexing="ij")
+    rows.append(rr.ravel())
+    cols.append(cc.ravel())
+    i, j = np.concatenate(rows), np.concatenate(cols)
+    ab.setflags(write=False)
+    return ab, off + i - j, j
 
 
-def _banded(A: np.ndarray, lower: int, upper: int) -> np.ndarray:
-    """LAPACK band storage of ``A``: ``ab[upper + i - j, j] = A[i, j]``."""
-    n = A.shape[0]
-    ab = np.zeros((lower + upper + 1, n))
-    for k in range(-min(upper, n - 1), min(lower, n - 1) + 1):  # k = i - j
-        d = np.diagonal(A, -k)
-        if k >= 0:
-            ab[upper + k, : n - k] = d
-        else:
-            ab[upper + k, -k:] = d
-    return ab
+def _factor(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Banded LU of ``A(T)`` (LAPACK ``dgbtrf``): factors and pivots."""
+    M = len(T)
+    template, br, bc = _band_layout(M)
+    ab = template.copy()
+    Bs = basis(T, 5)  # (M, 5, 6): derivatives 0..4 at the end of each piece
+    ab[br, bc] = np.concatenate([Bs[:-1, _JUNCTION_ROWS].ravel(), Bs[-1, :3].ravel()])
+    lu, piv, info = lapack.dgbtrf(ab, LOWER, UPPER, overwrite_ab=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"MINCO system is singular for durations {T}")
+    return lu, piv
+
+
+def _solve(lu: tuple[np.ndarray, np.ndarray], rhs: np.ndarray, transpose: bool) -> np.ndarray:
+    """``A^{-1} rhs`` or, with ``transpose``, ``A^{-T} rhs`` from the factors of :func:`_factor`."""
+    x, info = lapack.dgbtrs(lu[0], LOWER, UPPER, rhs, lu[1], trans=int(transpose))
+    if info != 0:
+        raise ValueError(f"dgbtrs: illegal argument {-info}")
+    return x
 
 
 @dataclass(frozen=True)
@@ -106,7 +140,7 @@ class Minco:
     head: np.ndarray
     tail: np.ndarray
     waypoints: np.ndarray
-    _A: np.ndarray  # dense system matrix, kept for the adjoint solve
+    _lu: tuple[np.ndarray, np.ndarray]  # banded LU of A(T), kept for the adjoint solve
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -139,9 +173,9 @@ class Minco:
         b[:3] = head
         b[3 : n - 3 : 6] = wps
         b[n - 3 :] = tail
-        A = _system_matrix(T)
-        c = solve_banded((LOWER, UPPER), _banded(A, LOWER, UPPER), b, check_finite=False)
-        return cls(c.reshape(M, NCOEF, 3), T, head, tail, wps, A)
+        lu = _factor(T)
+        c = _solve(lu, b, transpose=False)
+        return cls(c.reshape(M, NCOEF, 3), T, head, tail, wps, lu)
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -196,23 +230,14 @@ class Minco:
         grad_c : (M, 6, 3) partial derivative w.r.t. the coefficients.
         grad_T : (M,) partial derivative w.r.t. the durations at fixed coefficients.
         """
-        c3, c4, c5 = self.coeffs[:, 3], self.coeffs[:, 4], self.coeffs[:, 5]
-        T = self.durations[:, None]
-        T2, T3, T4, T5 = T**2, T**3, T**4, T**5
-        # |j|^2 = (6c3 + 24c4 t + 60c5 t^2)^2 integrated over [0, T].
-        e = (
-            36 * c3 * c3 * T
-            + 144 * c3 * c4 * T2
-            + (192 * c4 * c4 + 240 * c3 * c5) * T3
-            + 720 * c4 * c5 * T4
-            + 720 * c5 * c5 * T5
-        )
+        c = self.coeffs[:, 3:]  # (M, 3, 3): c3, c4, c5 per axis
+        T = self.durations
+        # |j|^2 = (6c3 + 24c4 t + 60c5 t^2)^2 integrated over [0, T]: c^T Q(T) c per axis.
+        Qc = (_JERK_GRAM * T[:, None, None] ** _JERK_POW) @ c
         gc = np.zeros_like(self.coeffs)
-        gc[:, 3] = 72 * c3 * T + 144 * c4 * T2 + 240 * c5 * T3
-        gc[:, 4] = 144 * c3 * T2 + 384 * c4 * T3 + 720 * c5 * T4
-        gc[:, 5] = 240 * c3 * T3 + 720 * c4 * T4 + 1440 * c5 * T5
-        jT = 6 * c3 + 24 * c4 * T + 60 * c5 * T2  # jerk at the end: d e / d T = |j(T)|^2
-        return float(np.sum(e)), gc, np.sum(jT * jT, axis=1)
+        gc[:, 3:] = 2.0 * Qc
+        jT = ((_JERK_END * T[:, None] ** _JERK_END_POW)[:, None] @ c)[:, 0]  # j(T)
+        return float(np.sum(c * Qc)), gc, np.sum(jT * jT, axis=1)  # d e / d T = |j(T)|^2
 
     def propagate_grad(
         self, grad_c: np.ndarray, grad_T: np.ndarray
@@ -232,18 +257,12 @@ class Minco:
         """
         M = self.n_pieces
         n = NCOEF * M
-        G = solve_banded(
-            (UPPER, LOWER),
-            _banded(self._A.T, UPPER, LOWER),
-            np.asarray(grad_c, dtype=float).reshape(n, 3),
-            check_finite=False,
-        )
+        G = _solve(self._lu, np.asarray(grad_c, dtype=float).reshape(n, 3), transpose=True)
         # dA/dT_i c: one derivative up on each T-dependent row of piece i.
-        up = np.einsum("mdk,mkx->mdx", basis(self.durations, 7)[:, 1:], self.coeffs)  # (M,6,3)
+        up = basis(self.durations, 7)[:, 1:] @ self.coeffs  # (M, 6, 3)
         gT = np.array(grad_T, dtype=float, copy=True)
-        for i in range(M - 1):
-            r = 3 + 6 * i
-            gT[i] -= np.sum(G[r] * up[i, 0]) + np.sum(G[r + 1 : r + 6] * up[i, :5])
+        Gj = G[3 : n - 3].reshape(M - 1, 6, 3)
+        gT[:-1] -= np.sum(Gj * up[:-1, _JUNCTION_ROWS], axis=(1, 2))
         gT[-1] -= np.sum(G[n - 3 :] * up[-1, :3])
         return gT, G[3 : n - 3 : 6].copy(), G[:3].copy(), G[n - 3 :].copy()
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,8 @@ from paperlib.quad import Vehicle
 def _cube(g: np.ndarray, w: float) -> tuple[np.ndarray, np.ndarray]:
     """``w max(0, g)^3`` and its derivative ``3 w max(0, g)^2``."""
     gp = np.maximum(g, 0.0)
-    return w * gp**3, 3.0 * w * gp * gp
+    gp2 = gp * gp
+    return w * gp2 * gp, 3.0 * w * gp2
 
 
 @dataclass(frozen=True)
@@ -73,36 +75,54 @@ class Penalty:
         )
 
     def __call__(self, v: np.ndarray, a: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Penalty (...) and its gradients w.r.t. v, a, j (..., 3)."""
+        """Penalty (...) and its gradients w.r.t. v, a, j (..., 3).
+
+        The gradients of a constraint are computed only where it is violated somewhere.
+        """
         pen = np.zeros(v.shape[:-1])
         gv, ga, gj = np.zeros_like(v), np.zeros_like(v), np.zeros_like(v)
         if self.w_speed > 0:
             c, d = _cube(np.sum(v * v, axis=-1) - self.v_max**2, self.w_speed)
             pen += c
-            gv += 2.0 * d[..., None] * v
+            if d.any():
+                gv += 2.0 * d[..., None] * v
+        ft = flatness.FlatTerms(v, a, j, self.veh)
         if self.w_thrust > 0:
-            T, tv, ta = flatness.thrust_and_grad(v, a, self.veh)
-            c1, d1 = _cube(T - self.t_hi, self.w_thrust)
-            c2, d2 = _cube(self.t_lo - T, self.w_thrust)
-            dd = (d1 - d2)[..., None]
+            c1, d1 = _cube(ft.thrust - self.t_hi, self.w_thrust)
+            c2, d2 = _cube(self.t_lo - ft.thrust, self.w_thrust)
             pen += c1 + c2
-            gv += dd * tv
-            ga += dd * ta
+            if d1.any() or d2.any():
+                tv, ta = ft.thrust_grad()
+                dd = (d1 - d2)[..., None]
+                gv += dd * tv
+                ga += dd * ta
         if self.w_tilt > 0:
-            cz, cv, ca = flatness.tilt_cos_and_grad(v, a, self.veh)
-            c, d = _cube(self.cos_tilt_max - cz, self.w_tilt)
+            c, d = _cube(self.cos_tilt_max - ft.tilt_cos, self.w_tilt)
             pen += c
-            gv -= d[..., None] * cv
-            ga -= d[..., None] * ca
+            if d.any():
+                cv, ca = ft.tilt_cos_grad()
+                gv -= d[..., None] * cv
+                ga -= d[..., None] * ca
         if self.w_rate > 0:
-            h, hv, ha, hj = flatness.tilt_rate_sq_and_grad(v, a, j, self.veh)
-            c, d = _cube(h - self.rate_max**2, self.w_rate)
+            c, d = _cube(ft.tilt_rate_sq - self.rate_max**2, self.w_rate)
             pen += c
-            d = d[..., None]
-            gv += d * hv
-            ga += d * ha
-            gj += d * hj
+            if d.any():
+                hv, ha, hj = ft.tilt_rate_sq_grad()
+                d = d[..., None]
+                gv += d * hv
+                ga += d * ha
+                gj += d * hj
         return pen, gv, ga, gj
+
+
+@lru_cache(maxsize=8)
+def _trapezoid(K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points ``j/K`` (j = 0..K) and trapezoid weights (1/2 at the ends), read-only."""
+    s, wt = np.arange(K + 1) / K, np.ones(K + 1)
+    wt[0] = wt[-1] = 0.5
+    s.setflags(write=False)
+    wt.setflags(write=False)
+    return s, wt
 
 
 def sampled_penalty(
@@ -117,21 +137,22 @@ def sampled_penalty(
     grad_T : (M,) partial w.r.t. the durations (fixed coefficients; the sample times move).
     """
     K = samples
-    s = np.arange(K + 1) / K
-    wt = np.ones(K + 1)
-    wt[0] = wt[-1] = 0.5
+    s, wt = _trapezoid(K)
     T = traj.durations
     B = basis(s[None, :] * T[:, None], 5)  # (M, K+1, 5, 6)
-    d = np.einsum("mjdk,mkx->mjdx", B[:, :, 1:5], traj.coeffs)  # v, a, j, snap
-    v, a, j, sn = d[:, :, 0], d[:, :, 1], d[:, :, 2], d[:, :, 3]
+    M = len(T)
+    d = (B[:, :, 1:5].reshape(M, 4 * (K + 1), 6) @ traj.coeffs).reshape(M, K + 1, 4, 3)  # v..snap
+    v, a, j = d[:, :, 0], d[:, :, 1], d[:, :, 2]
     pen, gv, ga, gj = penalty(v, a, j)
     step = (T / K)[:, None] * wt[None, :]  # (M, K+1) quadrature weights
     cost = float(np.sum(step * pen))
     # dP/dc through v = beta' c etc.
-    gc = np.einsum("mjk,mjx->mkx", step[..., None] * B[:, :, 1], gv)
-    gc += np.einsum("mjk,mjx->mkx", step[..., None] * B[:, :, 2], ga)
-    gc += np.einsum("mjk,mjx->mkx", step[..., None] * B[:, :, 3], gj)
-    dpdt = np.sum(gv * a + ga * j + gj * sn, axis=-1)  # dP/dt along the piece
+    g = np.stack([gv, ga, gj], axis=2)  # (M, K+1, 3, 3): d P / d (v, a, j)
+    gc = np.matmul(  # sum over samples and derivative orders of step * B^T g
+        B[:, :, 1:4].reshape(M, 3 * (K + 1), 6).transpose(0, 2, 1),
+        (step[..., None, None] * g).reshape(M, 3 * (K + 1), 3),
+    )
+    dpdt = np.sum(g * d[:, :, 1:4], axis=(2, 3))  # dP/dt = gv.a + ga.j + gj.snap
     gT = np.sum(wt * pen, axis=1) / K + np.sum(step * s[None, :] * dpdt, axis=1)
     return cost, gc, gT
 
