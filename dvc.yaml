@@ -9,6 +9,8 @@ stages:
       - src/paperlib/planning
       - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/policy/__init__.py
+      - src/paperlib/policy/layout.py
     params:
       - seed
       - d_tol_m
@@ -42,6 +44,9 @@ stages:
       - data/cpc_dataset
       - src/paperlib/policy
       - src/paperlib/config.py
+      - src/paperlib/dataset
+      - src/paperlib/planning
+      - src/paperlib/quad.py
     params:
       - seed
       - train
@@ -71,9 +76,11 @@ stages:
       - src/paperlib/dataset
       - src/paperlib/planning
       - src/paperlib/control
+      - src/paperlib/minco
       - src/paperlib/sim.py
       - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/policy
     params:
       - seed
       - d_tol_m
@@ -116,6 +123,8 @@ stages:
       - src/paperlib/sim.py
       - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/dataset
+      - src/paperlib/policy
     params:
       - d_tol_m
       - vehicle
@@ -151,6 +160,8 @@ stages:
       - src/paperlib/sim.py
       - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/dataset
+      - src/paperlib/policy
     params:
       - d_tol_m
       - vehicle
@@ -187,6 +198,7 @@ stages:
       - src/paperlib/policy
       - src/paperlib/evaluation
       - src/paperlib/control
+      - src/paperlib/minco
       - src/paperlib/sim.py
       - src/paperlib/quad.py
       - src/paperlib/config.py

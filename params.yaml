@@ -128,7 +128,7 @@ multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C,
   flower_min_speed_m_s: 0.5     # 'no hover': the speed from the first to the last petal point stays above this, m/s
 
 heading:                        # WN&CNets with heading constraints (paper Sec. III-E, eq. cpc:yaw)
-  n_tasks: 1000                 # heading-constrained dataset tasks (same generator, own folder)
+  n_tasks: 2000                 # heading-constrained dataset tasks (same generator, own folder)
   heading_range_deg: 90.0       # desired headings at wp1 and wp2 uniform in +-this, deg
   yaw_rate_max_rad_s: 3.0       # planner's yaw-rate bound for these tasks (the vehicle's), rad/s
   nodes_step: 20                # node counts rounded up to this (fewer solvers to compile)

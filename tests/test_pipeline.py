@@ -161,3 +161,56 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     for fig in figs:
         assert (res / "figures" / f"{fig}.png").stat().st_size > 1000
     assert "| metric" in (res / "tables" / "sim_compare.md").read_text()
+
+
+# ------------------------------------------------------------------ stage dependencies
+def _paperlib_imports(source: str, here: str = "") -> set[str]:
+    """Dotted ``paperlib`` modules imported by ``source`` (``from a import b``: a and a.b)."""
+    import ast
+
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.split(".")[0] == "paperlib"}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            mod = node.module
+            if node.level:  # relative import inside the package
+                mod = ".".join([*here.split(".")[: -node.level], mod])
+            if mod.split(".")[0] == "paperlib":
+                out |= {mod} | {f"{mod}.{a.name}" for a in node.names}
+    return out
+
+
+def _module_file(mod: str) -> Path | None:
+    base = ROOT / "src" / Path(*mod.split("."))
+    for f in (base.with_suffix(".py"), base / "__init__.py"):
+        if f.is_file():
+            return f
+    return None  # a name imported from a module, not a module
+
+
+def test_every_stage_depends_on_all_the_code_its_notebook_runs() -> None:
+    """dvc.yaml lists each module a stage imports (transitively), so edits rerun it."""
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    missing: dict[str, list[str]] = {}
+    for name, stage in stages.items():
+        deps = [d for d in stage["deps"] if d.startswith("src/")]
+        nb = next(d for d in stage["deps"] if d.endswith(".ipynb"))
+        cells = nbformat.read(ROOT / nb, as_version=4).cells
+        todo = set().union(*(_paperlib_imports(c.source) for c in cells if c.cell_type == "code"))
+        seen: set[Path] = set()
+        while todo:
+            mod = todo.pop()
+            parts = mod.split(".")
+            for k in range(2, len(parts) + 1):  # importing a.b.c runs a.b/__init__ too
+                f = _module_file(".".join(parts[:k]))
+                if f is None or f in seen:
+                    continue
+                seen.add(f)
+                here = ".".join(parts[:k]) + (".__init__" if f.name == "__init__.py" else "")
+                todo |= _paperlib_imports(f.read_text(), here)
+        rel = sorted(str(f.relative_to(ROOT)) for f in seen)
+        gaps = [f for f in rel if not any(f == d or f.startswith(d + "/") for d in deps)]
+        if gaps:
+            missing[name] = gaps
+    assert missing == {}, f"stages run code that dvc.yaml does not list as a dependency: {missing}"
