@@ -7,7 +7,10 @@ Random transition problems like those of the transition strategy: the vehicle at
 exit speed, planned by :func:`paperlib.minco.optimize_time` with the ``transition``
 settings of params.yaml. Each problem is solved with the BLAS thread pool left as it
 is, limited to one thread for the whole run (what ``TransitionController`` does), and
-limited around each solve. Writes ``results/metrics/transition_bench.json``.
+limited around each solve; and one evaluation of the cost with its gradient (MINCO
+build included) at each optimum, against the all-in time per evaluation of a solve
+(the rest is L-BFGS-B and the duration map). Writes
+``results/metrics/transition_bench.json``.
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 from paperlib import config
 from paperlib.control.transition import guess_durations
-from paperlib.minco import optimize_time
+from paperlib.minco import Minco, optimize_time
+from paperlib.minco.optimize import Penalty, total_cost
 from planner import machine
 
 
@@ -73,6 +77,20 @@ def main() -> None:
         with threadpool_limits(1, user_api="blas"):
             solve(*pr)
     toggled_ms = 1e3 * (time.perf_counter() - t0) / len(probs)
+    pen = Penalty.make(veh, mp)
+    eval_us, all_in_us, nfev = [], [], []
+    with threadpool_limits(1, user_api="blas"):
+        for head, tail, via in probs:
+            t0 = time.perf_counter()
+            traj, info = optimize_time(
+                head, tail, via, veh, mp, durations0=guess_durations(head, tail, via)
+            )
+            all_in_us.append(1e6 * (time.perf_counter() - t0) / info["nfev"])
+            nfev.append(info["nfev"])
+            t0 = time.perf_counter()
+            for _ in range(50):
+                total_cost(Minco.from_waypoints(head, tail, via, traj.durations), pen, mp)
+            eval_us.append(1e6 * (time.perf_counter() - t0) / 50)
     blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
     m = {
         "n_problems": a.n,
@@ -83,6 +101,9 @@ def main() -> None:
         "speedup_median": float(np.median(free) / np.median(one)),
         "tp_ms_mean_pool_switched_per_solve": toggled_ms,
         "tp_ms_mean_blas_1": float(np.mean(one)),
+        "cost_eval_us_median": float(np.median(eval_us)),
+        "solve_us_per_eval_median": float(np.median(all_in_us)),
+        "nfev_median": float(np.median(nfev)),
         "blas_pools": blas,
         "machine": machine(),
         "load_average_1min": os.getloadavg()[0],
