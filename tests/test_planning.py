@@ -140,3 +140,34 @@ def test_save_load_and_resample(fast: Trajectory, tmp_path) -> None:
     x_mid, _ = fast.at(mid, VEH, substeps=1)
     x_fine, _ = fast.at(mid, VEH, substeps=32)
     assert np.abs(x_mid - x_fine)[:, :3].max() < 1e-5
+
+
+@pytest.mark.parametrize("frac", [0.5, 1.4])
+def test_plan_from_a_moving_state_is_the_rest_of_the_optimal_flight(
+    mp: MultiPhasePlanner, fast: Trajectory, frac: float
+) -> None:
+    """Bellman: started from the optimal flight's own state at t0, the optimum is its tail.
+
+    ``frac`` of the wp1 passing time: before wp1 (two waypoints left) and after it (only
+    the hover at wp2 left).
+    """
+    t0 = frac * fast.wp_times[0]
+    x0 = fast.at(np.array([t0]), VEH)[0][0]
+    wps = fast.task.waypoints if t0 < fast.wp_times[0] else fast.task.waypoints[1:]
+    task = Task(x0[quad.P], wps, start_state=x0, name="tail")
+    assert np.linalg.norm(x0[quad.V]) > 1.0  # really moving
+    tail = mp.plan(task)
+    np.testing.assert_allclose(tail.x[0], x0, atol=1e-8)
+    assert tail.t_final == pytest.approx(fast.t_final - t0, rel=0.02)
+    assert validate(tail, VEH, D_TOL, 0.02) == []
+
+
+def test_start_state_must_match_the_start_and_be_a_state() -> None:
+    x0 = quad.hover_state([0.0, 0.0, 1.0])
+    with pytest.raises(TaskError, match="is not start"):
+        Task(np.array([1.0, 0.0, 1.0]), np.array([[2.0, 0, 1]]), start_state=x0)
+    bad = x0.copy()
+    bad[quad.Q] = [2.0, 0, 0, 0]
+    with pytest.raises(TaskError, match="non-unit quaternion"):
+        Task(np.array([0.0, 0.0, 1.0]), np.array([[2.0, 0, 1]]), start_state=bad)
+    assert np.array_equal(Task(x0[quad.P], np.array([[2.0, 0, 1]])).initial_state, x0)

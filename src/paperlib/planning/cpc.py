@@ -48,16 +48,13 @@ class CPCPlanner:
         lam = ca.MX.sym("lam", M, N + 1)
         mu = ca.MX.sym("mu", M, N)
         nu = ca.MX.sym("nu", M, N)
-        par = ca.MX.sym("par", 4 + 4 * M)
-        p0, yaw0 = par[0:3], par[3]
-        W = ca.reshape(par[4 : 4 + 3 * M], 3, M)
-        psi = par[4 + 3 * M :]
+        par = ca.MX.sym("par", quad.NX + 4 * M)  # start state, waypoints, headings
+        x0 = par[: quad.NX]
+        W = ca.reshape(par[quad.NX : quad.NX + 3 * M], 3, M)
+        psi = par[quad.NX + 3 * M :]
         Xn = self._F.map(N, "serial")(X[:, :-1], U, ca.repmat(tN / N, 1, N))
         g = [ca.vec(Xn - X[:, 1:])]
         lb, ub = [np.zeros(quad.NX * N)], [np.zeros(quad.NX * N)]
-        x0 = ca.vertcat(
-            p0, ca.DM.zeros(3), ca.cos(yaw0 / 2), 0, 0, ca.sin(yaw0 / 2), ca.DM.zeros(3)
-        )
         g.append(X[:, 0] - x0)
         lb.append(np.zeros(quad.NX))
         ub.append(np.zeros(quad.NX))
@@ -141,7 +138,7 @@ class CPCPlanner:
             [Xg.ravel("F"), Ug.ravel("F"), [total], lam.ravel("F"), mu.ravel("F"), np.zeros(M * N)]
         )
         psi = task.headings if task.headings is not None else np.zeros(M)
-        par = np.concatenate([task.start, [task.start_yaw], task.waypoints.ravel(), psi])
+        par = np.concatenate([task.initial_state, task.waypoints.ravel(), psi])
         ubg = np.concatenate([ubg[:-1], [t_max]])
         z, stats = tr.solve(solver, x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
         stats.update(solver=self.name, setup_s=setup_s, nodes=[N], warm=warm_start is not None)

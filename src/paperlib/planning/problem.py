@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from paperlib import quad
+
 
 class TaskError(ValueError):
     """A task is malformed: non-finite numbers, wrong shapes, or a waypoint outside the box."""
@@ -13,16 +15,19 @@ class TaskError(ValueError):
 
 @dataclass(frozen=True)
 class Task:
-    """A waypoint flight from hover.
+    """A waypoint flight from hover, or from a given state.
 
     Attributes
     ----------
-    start : (3,) start position, m, world; the vehicle hovers there at ``start_yaw``.
+    start : (3,) start position, m, world; the vehicle hovers there at ``start_yaw``
+        unless ``start_state`` is given.
     waypoints : (M, 3) waypoints in the order they must be passed, m, world.
     start_yaw : heading at the start, rad.
     headings : (M,) desired heading at each waypoint (paper eq. cpc:yaw), rad, or None.
     end_hover : if True the flight ends hovering exactly at the last waypoint (dataset
         tasks); otherwise the last waypoint is passed within tolerance like the others.
+    start_state : (13,) full start state (layout of :mod:`paperlib.quad`: moving, tilted,
+        rotating), or None for a hover at ``start``; its position must be ``start``.
     """
 
     start: np.ndarray
@@ -31,6 +36,7 @@ class Task:
     headings: np.ndarray | None = None
     end_hover: bool = True
     name: str = field(default="task", compare=False)
+    start_state: np.ndarray | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         start = np.asarray(self.start, dtype=float)
@@ -51,6 +57,22 @@ class Task:
             if hd.shape != (len(wps),) or not np.all(np.isfinite(hd)):
                 raise TaskError(f"{self.name}: headings must be {len(wps)} finite angles, got {hd}")
             object.__setattr__(self, "headings", hd)
+        if self.start_state is not None:
+            x0 = np.asarray(self.start_state, dtype=float)
+            if x0.shape != (quad.NX,) or not np.all(np.isfinite(x0)):
+                raise TaskError(f"{self.name}: start_state must be {quad.NX} finite numbers")
+            if abs(np.linalg.norm(x0[quad.Q]) - 1.0) > 1e-3:  # as validate() allows
+                raise TaskError(f"{self.name}: start_state has a non-unit quaternion {x0[quad.Q]}")
+            if np.max(np.abs(x0[quad.P] - start)) > 1e-9:
+                raise TaskError(f"{self.name}: start_state position {x0[quad.P]} is not start {start}")
+            object.__setattr__(self, "start_state", x0)
+
+    @property
+    def initial_state(self) -> np.ndarray:
+        """(13,) the state at t = 0: ``start_state``, or the hover at ``start``, ``start_yaw``."""
+        if self.start_state is not None:
+            return self.start_state.copy()
+        return quad.hover_state(self.start, self.start_yaw)
 
     @property
     def n_waypoints(self) -> int:
