@@ -64,7 +64,9 @@ class Task:
             if abs(np.linalg.norm(x0[quad.Q]) - 1.0) > 1e-3:  # as validate() allows
                 raise TaskError(f"{self.name}: start_state has a non-unit quaternion {x0[quad.Q]}")
             if np.max(np.abs(x0[quad.P] - start)) > 1e-9:
-                raise TaskError(f"{self.name}: start_state position {x0[quad.P]} is not start {start}")
+                raise TaskError(
+                    f"{self.name}: start_state position {x0[quad.P]} is not start {start}"
+                )
             object.__setattr__(self, "start_state", x0)
 
     @property
