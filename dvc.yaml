@@ -37,7 +37,7 @@ stages:
   train:
     cmd: >-
       papermill notebooks/02_train.ipynb results/notebooks/02_train.ipynb -k python3
-      -p params_path params.yaml -p pairs_dir data/cpc_dataset/pairs -p model_dir models
+      -p params_path params.yaml -p pairs_dir data/cpc_dataset/pairs -p model_dir models_bc
       -p results_dir results
     deps:
       - notebooks/02_train.ipynb
@@ -53,7 +53,7 @@ stages:
       - dataset.delay_s
       - sim.control_period_s
     outs:
-      - models
+      - models_bc
       - results/notebooks/02_train.ipynb:
           cache: false
       - results/tables/train_history.csv:
@@ -64,13 +64,59 @@ stages:
     plots:
       - results/figures/train_loss.png:
           cache: false
+  dagger:
+    cmd: >-
+      papermill notebooks/03_dagger.ipynb results/notebooks/03_dagger.ipynb -k python3
+      -p params_path params.yaml -p data_dir data/cpc_dataset -p bc_dir models_bc
+      -p model_dir models -p work_dir data/dagger -p results_dir results
+    deps:
+      - notebooks/03_dagger.ipynb
+      - models_bc
+      - data/cpc_dataset
+      - src/paperlib/dagger
+      - src/paperlib/policy
+      - src/paperlib/dataset
+      - src/paperlib/planning
+      - src/paperlib/evaluation
+      - src/paperlib/control
+      - src/paperlib/minco
+      - src/paperlib/sim.py
+      - src/paperlib/quad.py
+      - src/paperlib/config.py
+    params:
+      - seed
+      - d_tol_m
+      - vehicle
+      - box
+      - planner
+      - sim
+      - dataset
+      - train
+      - dagger
+      - sim_compare.success_wp1_radius_m
+    outs:
+      - models
+      - data/dagger:
+          persist: true  # resume: a round's finished plans (same fingerprint) are kept
+      - results/notebooks/03_dagger.ipynb:
+          cache: false
+      - results/tables/dagger_rounds.csv:
+          cache: false
+      - results/tables/dagger_history.csv:
+          cache: false
+    metrics:
+      - results/metrics/dagger.json:
+          cache: false
+    plots:
+      - results/figures/dagger.png:
+          cache: false
   sim_compare:
     cmd: >-
-      papermill notebooks/03_sim_compare.ipynb results/notebooks/03_sim_compare.ipynb -k python3
+      papermill notebooks/04_sim_compare.ipynb results/notebooks/04_sim_compare.ipynb -k python3
       -p params_path params.yaml -p bench_dir data/sim_compare -p model_dir models
       -p results_dir results
     deps:
-      - notebooks/03_sim_compare.ipynb
+      - notebooks/04_sim_compare.ipynb
       - models
       - src/paperlib/evaluation
       - src/paperlib/dataset
@@ -95,7 +141,7 @@ stages:
     outs:
       - data/sim_compare:
           persist: true  # resume: planned shards that verify are kept
-      - results/notebooks/03_sim_compare.ipynb:
+      - results/notebooks/04_sim_compare.ipynb:
           cache: false
       - results/tables/sim_compare.md:
           cache: false
@@ -111,10 +157,10 @@ stages:
           cache: false
   delay_sweep:
     cmd: >-
-      papermill notebooks/04_delay_sweep.ipynb results/notebooks/04_delay_sweep.ipynb -k python3
+      papermill notebooks/05_delay_sweep.ipynb results/notebooks/05_delay_sweep.ipynb -k python3
       -p params_path params.yaml -p model_dir models -p results_dir results
     deps:
-      - notebooks/04_delay_sweep.ipynb
+      - notebooks/05_delay_sweep.ipynb
       - models
       - src/paperlib/evaluation
       - src/paperlib/planning
@@ -134,7 +180,7 @@ stages:
       - tracking
       - hold
     outs:
-      - results/notebooks/04_delay_sweep.ipynb:
+      - results/notebooks/05_delay_sweep.ipynb:
           cache: false
       - results/tables/delay_sweep.md:
           cache: false
@@ -148,10 +194,10 @@ stages:
           cache: false
   multi_waypoint:
     cmd: >-
-      papermill notebooks/05_multi_waypoint.ipynb results/notebooks/05_multi_waypoint.ipynb -k python3
+      papermill notebooks/06_multi_waypoint.ipynb results/notebooks/06_multi_waypoint.ipynb -k python3
       -p params_path params.yaml -p model_dir models -p results_dir results
     deps:
-      - notebooks/05_multi_waypoint.ipynb
+      - notebooks/06_multi_waypoint.ipynb
       - models
       - src/paperlib/evaluation
       - src/paperlib/control
@@ -173,7 +219,7 @@ stages:
       - transition
       - multi_waypoint
     outs:
-      - results/notebooks/05_multi_waypoint.ipynb:
+      - results/notebooks/06_multi_waypoint.ipynb:
           cache: false
       - results/tables/multi_waypoint.md:
           cache: false
@@ -189,10 +235,10 @@ stages:
           cache: false
   heading:
     cmd: >-
-      papermill notebooks/06_heading.ipynb results/notebooks/06_heading.ipynb -k python3
+      papermill notebooks/07_heading.ipynb results/notebooks/07_heading.ipynb -k python3
       -p params_path params.yaml -p heading_dir data/heading -p results_dir results
     deps:
-      - notebooks/06_heading.ipynb
+      - notebooks/07_heading.ipynb
       - src/paperlib/dataset
       - src/paperlib/planning
       - src/paperlib/policy
@@ -217,7 +263,7 @@ stages:
     outs:
       - data/heading:
           persist: true  # resume: finished dataset and benchmark shards that verify are kept
-      - results/notebooks/06_heading.ipynb:
+      - results/notebooks/07_heading.ipynb:
           cache: false
       - results/tables/heading.md:
           cache: false

@@ -344,3 +344,29 @@ def test_build_pairs_split_by_trajectory(P, reference, tmp_path):
         "figures/cpc_dataset.png",
     ):
         assert (tmp_path / "results" / f).stat().st_size > 0
+
+
+def test_fingerprint_covers_the_code_of_the_planner_it_runs() -> None:
+    """Every paperlib module the multi-phase planner imports (transitively) is hashed."""
+    import ast
+    import importlib
+
+    gen = importlib.import_module("paperlib.dataset.generate")  # the module, not generate()
+
+    src = ROOT / "src" / "paperlib"
+    hashed = {p.resolve() for pat in gen._SOURCES for p in src.glob(pat)}
+    todo, seen = [src / "planning" / "multiphase.py", src / "dataset" / "tasks.py"], set()
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("paperlib"):
+                for name in [node.module, *(f"{node.module}.{a.name}" for a in node.names)]:
+                    base = src.parent / Path(*name.split("."))
+                    todo += [g for g in (base.with_suffix(".py"),) if g.is_file()]
+    # config.py holds parameters (hashed by value) and __init__ files only re-export.
+    code = {f.resolve() for f in seen if f.name not in ("config.py", "__init__.py")}
+    assert code <= hashed, sorted(str(f) for f in code - hashed)
+    assert (src / "planning" / "cpc.py").resolve() not in hashed  # the dataset never runs CPC

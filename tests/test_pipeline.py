@@ -20,6 +20,7 @@ TINY = {
     "planner": {"codegen": False, "nodes_min": 20, "nodes_max": 20},
     "dataset": {"n_tasks": 6, "shard_size": 3, "n_workers": 2, "min_leg_m": 0.8},
     "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256},
+    "dagger": {"rounds": 1, "n_tasks": 4, "states_per_task": 2, "epochs": 2, "t_max_s": 3.0},
     "sim_compare": {"n_tasks": 3, "t_max_s": 4.0, "n_plot": 2},
     "delay_sweep": {"delays_s": [0.0, 0.03], "t_max_s": 4.0},
     "multi_waypoint": {
@@ -35,7 +36,7 @@ TINY = {
 
 
 def test_notebooks_are_thin() -> None:
-    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05", "06"]
+    assert [p.name[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05", "06", "07"]
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
@@ -58,14 +59,19 @@ def tiny_run(tmp_path_factory) -> Path:
         "bench_dir": str(tmp / "data" / "sim_compare"),
         "heading_dir": str(tmp / "data" / "heading"),
         "model_dir": str(tmp / "models"),
+        "bc_dir": str(tmp / "models_bc"),
+        "work_dir": str(tmp / "data" / "dagger"),
         "results_dir": str(tmp / "results"),
     }
     for nb in NOTEBOOKS:
         declared = nbformat.read(nb, as_version=4).cells[1].source
+        given = {k: v for k, v in args.items() if k in declared}
+        if nb.name == "02_train.ipynb":  # its net is DAgger's start (dvc.yaml: models_bc)
+            given["model_dir"] = args["bc_dir"]
         papermill.execute_notebook(
             str(nb),
             str(tmp / nb.name),
-            parameters={k: v for k, v in args.items() if k in declared},
+            parameters=given,
             kernel_name="python3",
             cwd=str(tmp),
             progress_bar=False,
@@ -89,6 +95,7 @@ def tiny_run(tmp_path_factory) -> Path:
             ],
         ),
         ("train", ["n_train_pairs", "val_loss_best", "export_max_abs_err_onnx"]),
+        ("dagger", ["rounds", "tasks_flown", "final_flown_success", "per_round"]),
         (
             "sim_compare",
             [
@@ -144,7 +151,13 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     assert tr["n_train_pairs"] + tr["n_val_pairs"] == ds["n_pairs"]
     assert max(v for k, v in tr.items() if k.startswith("export_max_abs_err")) < 1e-5
     for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):
+        assert (tiny_run / "models_bc" / f).stat().st_size > 0
         assert (tiny_run / "models" / f).stat().st_size > 0
+    dg = json.loads((res / "metrics" / "dagger.json").read_text())
+    (r0,) = dg["per_round"]  # one round (TINY), its pairs added to the dataset's
+    assert r0["visits"] == 2 * dg["tasks_flown"] and r0["plans_ok"] > 0
+    assert r0["train_pairs"] + r0["val_pairs"] == ds["n_pairs"] + r0["new_pairs"]
+    assert max(v for k, v in dg.items() if k.startswith("export_max_abs_err")) < 1e-5
     sc = json.loads((res / "metrics" / "sim_compare.json").read_text())
     assert sc["n_tasks"] <= 3 and 0 <= sc["success_rate"] <= 1
     mw = json.loads((res / "metrics" / "multi_waypoint.json").read_text())
@@ -157,7 +170,15 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     assert "in_dpsi_wp1" in names and "in_yaw" not in names
     for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):
         assert (tiny_run / "data" / "heading" / "model" / f).stat().st_size > 0
-    figs = ("cpc_dataset", "train_loss", "sim_compare", "delay_sweep", "multi_waypoint", "heading")
+    figs = (
+        "cpc_dataset",
+        "train_loss",
+        "dagger",
+        "sim_compare",
+        "delay_sweep",
+        "multi_waypoint",
+        "heading",
+    )
     for fig in figs:
         assert (res / "figures" / f"{fig}.png").stat().st_size > 1000
     assert "| metric" in (res / "tables" / "sim_compare.md").read_text()

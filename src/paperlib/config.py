@@ -153,6 +153,19 @@ class TrainParams(_Section):
     device: Literal["auto", "cpu", "cuda"]  #: "auto": CUDA when present
 
 
+class DaggerParams(_Section):
+    """The ``dagger`` stage: the planner relabels states the net visits (Ross et al. 2011)."""
+
+    rounds: Annotated[int, Field(ge=0)]  #: relabel-and-retrain rounds (0: the net of ``train``)
+    n_tasks: Annotated[int, Field(ge=1)]  #: dataset tasks flown per round (the first ones)
+    states_per_task: Annotated[int, Field(ge=1)]  #: visited states planned from, per flight
+    horizon_s: PosFloat  #: pairs kept from each new plan: its first this many seconds, s
+    pass_radius_m: PosFloat  #: wp1 counts as passed once the flight came this close, m
+    t_max_s: PosFloat  #: time limit of the flights that visit the states, s
+    epochs: Annotated[int, Field(ge=1)]  #: at most this many fine-tuning epochs per round
+    lr: PosFloat  #: Adam learning rate of the fine-tuning
+
+
 class SimCompareParams(_Section):
     """1000 held-out two-waypoint tasks: planner vs closed-loop WN&CNet (paper Sec. III-B)."""
 
@@ -268,6 +281,7 @@ class Params(_Section):
     planner: PlannerParams
     dataset: DatasetParams
     train: TrainParams
+    dagger: DaggerParams
     sim_compare: SimCompareParams
     delay_sweep: DelaySweepParams
     minco: MincoParams

@@ -35,7 +35,17 @@ from paperlib.dataset.tasks import sample_task
 from paperlib.planning.multiphase import MultiPhasePlanner
 
 _PLANNERS: dict[tuple[str, int], MultiPhasePlanner] = {}
-_SOURCES = ("quad.py", "planning/*.py", "dataset/tasks.py", "dataset/store.py")
+#: The code a shard's content depends on: the model, the multi-phase planner and what it
+#: imports, the task sampler and the shard format (not CPC, which the dataset never runs).
+_SOURCES = (
+    "quad.py",
+    "planning/problem.py",
+    "planning/transcription.py",
+    "planning/trajectory.py",
+    "planning/multiphase.py",
+    "dataset/tasks.py",
+    "dataset/store.py",
+)
 
 
 @dataclass(frozen=True)

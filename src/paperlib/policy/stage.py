@@ -24,7 +24,7 @@ from paperlib.policy.export import (
     export_torchscript,
 )
 from paperlib.policy.layout import input_names
-from paperlib.policy.network import NetConfig
+from paperlib.policy.network import NetConfig, WNCNet
 from paperlib.policy.train import TrainConfig, TrainResult, save_checkpoint, train
 
 #: File names inside the model directory.
@@ -58,6 +58,44 @@ def configs(P: Params, heading: bool = False) -> tuple[NetConfig, TrainConfig]:
     return net, cfg
 
 
+def export_model(
+    model: WNCNet, model_dir: str | Path, meta: dict[str, Any], check_inputs: np.ndarray
+) -> dict[str, float]:
+    """Write checkpoint, TorchScript and ONNX to ``model_dir``; each export's largest deviation.
+
+    Every export (and the NumPy runtime) must reproduce the model to 1e-5 on
+    ``check_inputs`` (n, n_in); the stages report the returned deviations.
+    """
+    model_dir = Path(model_dir)
+    model_dir.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(model_dir / CHECKPOINT, model, meta)
+    export_torchscript(model, model_dir / TORCHSCRIPT)
+    export_onnx(model, model_dir / ONNX)
+    ref = TorchPolicy(model)(check_inputs)
+    return {
+        name: float(np.max(np.abs(rt(check_inputs) - ref)))
+        for name, rt in {
+            "torchscript": TorchPolicy.load_torchscript(model_dir / TORCHSCRIPT),
+            "onnx": OnnxPolicy(model_dir / ONNX),
+            "numpy": NumpyPolicy(model),
+        }.items()
+    }
+
+
+def loss_figure(history: pd.DataFrame, best_epoch: int, path: str | Path) -> None:
+    """Training and validation loss per epoch (log scale), the kept epoch dotted."""
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.semilogy(history.epoch, history.train_loss, label="train")
+    ax.semilogy(history.epoch, history.val_loss, label="validation")
+    ax.axvline(best_epoch, color="0.6", ls=":", lw=1)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (normalised)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def run_train(
     P: Params,
     pairs_dir: str | Path,
@@ -81,7 +119,6 @@ def run_train(
     if cfg.symmetry_augment:
         symmetry.check_vehicle(P.vehicle.to_vehicle())
     result = train(xi, yo, xv, yv, net, cfg, progress=progress)
-    model_dir.mkdir(parents=True, exist_ok=True)
     meta = {
         "delay_s": P.dataset.delay_s,
         "control_period_s": P.sim.control_period_s,
@@ -89,20 +126,8 @@ def run_train(
         "n_train_pairs": len(xi),
         "n_val_pairs": len(xv),
     }
-    save_checkpoint(model_dir / CHECKPOINT, result.model, meta)
-    export_torchscript(result.model, model_dir / TORCHSCRIPT)
-    export_onnx(result.model, model_dir / ONNX)
-    # Exports must reproduce the trained model (1e-5).
-    ref = TorchPolicy(result.model)(xv[:2000])
-    dev = {
-        name: float(np.max(np.abs(rt(xv[:2000]) - ref)))
-        for name, rt in {
-            "torchscript": TorchPolicy.load_torchscript(model_dir / TORCHSCRIPT),
-            "onnx": OnnxPolicy(model_dir / ONNX),
-            "numpy": NumpyPolicy(result.model),
-        }.items()
-    }
-    pred = ref
+    dev = export_model(result.model, model_dir, meta, xv[:2000])
+    pred = TorchPolicy(result.model)(xv[:2000])
     rmse = np.sqrt(np.mean((pred - yv[:2000]) ** 2, axis=0))
     h = result.history
     metrics = {
@@ -122,14 +147,5 @@ def run_train(
         (res / sub).mkdir(parents=True, exist_ok=True)
     (res / "metrics" / f"{tag}.json").write_text(json.dumps(metrics, indent=2) + "\n")
     h.to_csv(res / "tables" / f"{tag}_history.csv", index=False)
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    ax.semilogy(h.epoch, h.train_loss, label="train")
-    ax.semilogy(h.epoch, h.val_loss, label="validation")
-    ax.axvline(result.best_epoch, color="0.6", ls=":", lw=1)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE (normalised)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(res / "figures" / f"{tag}_loss.png", dpi=120)
-    plt.close(fig)
+    loss_figure(h, result.best_epoch, res / "figures" / f"{tag}_loss.png")
     return result, metrics

@@ -61,10 +61,13 @@ def train(
     net: NetConfig,
     cfg: TrainConfig,
     progress: bool = True,
+    init: WNCNet | None = None,
 ) -> TrainResult:
     """Fit a :class:`WNCNet` on pairs (n, n_in) -> (n, 4); normalisation from the training set.
 
-    ``n_in`` is ``net.n_in`` (13, or 14 for the heading layout).
+    ``n_in`` is ``net.n_in`` (13, or 14 for the heading layout). ``init``: start from this
+    model's weights and keep its normalisation (fine-tuning, e.g. a DAgger round); it is
+    not modified.
     """
     for name, a, w in (
         ("train_in", train_in, net.n_in),
@@ -79,12 +82,15 @@ def train(
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     dev = pick_device(cfg.device)
-    model = WNCNet(net)
+    if init is not None and init.cfg != net:
+        raise ValueError(f"init model {init.cfg} does not match the network config {net}")
+    model = WNCNet(net) if init is None else copy.deepcopy(init).to("cpu")
     if cfg.symmetry_augment:  # (8, n, .): every pair under every x-y symmetry
         train_in, train_out = symmetry.augment(train_in, train_out)
     else:
         train_in, train_out = train_in[None], train_out[None]
-    model.set_normalisation(train_in.reshape(-1, net.n_in), train_out.reshape(-1, 4))
+    if init is None:
+        model.set_normalisation(train_in.reshape(-1, net.n_in), train_out.reshape(-1, 4))
     model.to(dev)
 
     def norm(x: np.ndarray, y: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

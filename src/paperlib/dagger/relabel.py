@@ -1,0 +1,170 @@
+"""DAgger relabelling (Ross, Gordon and Bagnell 2011): the planner's answer where the net flies.
+
+Behaviour cloning learns from the planner's own trajectories only. Flown by the net, small
+errors take the vehicle to states that no pair covers, where its errors grow (covariate
+shift). A DAgger round flies the net on dataset tasks, picks states it visited, plans the
+time-optimal rest of each task from that state (a :class:`~paperlib.planning.Task` with a
+``start_state``) and turns the first ``horizon_s`` of each plan into pairs (paper eq. 7).
+The network input keeps the task's two waypoints, as in the dataset, so a state after wp1
+was passed (within ``pass_radius_m``) is relabelled by a plan to the hover at wp2 alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from paperlib import quad
+from paperlib.config import Params
+from paperlib.dataset.generate import _planner
+from paperlib.dataset.pairs import delay_steps, states_at
+from paperlib.evaluation.metrics import FlightMetrics
+from paperlib.planning import Task, Trajectory
+from paperlib.policy.layout import N_IN, network_input, network_target
+from paperlib.sim import SimResult
+
+STREAM_DAGGER = 5  #: RNG stream of the visited-state draws (tasks use streams 0-4)
+
+
+@dataclass(frozen=True)
+class Visit:
+    """A state the net visited on dataset task ``task``, ``t_s`` into the flight.
+
+    ``x`` (13,) is the true state (quaternion renormalised, body rates within the
+    planner's bounds); ``wp1``, ``wp2`` (3,) the task's waypoints; ``passed``: wp1 was
+    already passed within the pass radius.
+    """
+
+    task: int
+    t_s: float
+    x: np.ndarray
+    wp1: np.ndarray
+    wp2: np.ndarray
+    passed: bool
+
+    def planning_task(self) -> Task:
+        """The rest of the task from this state: through wp1 (unless passed) to hover at wp2."""
+        wps = self.wp2[None] if self.passed else np.stack([self.wp1, self.wp2])
+        yaw = float(quad.quat_to_euler(self.x[quad.Q])[2])
+        return Task(
+            self.x[quad.P],
+            wps,
+            start_yaw=yaw,
+            end_hover=True,
+            name=f"dagger-{self.task}-{self.t_s:.2f}",
+            start_state=self.x,
+        )
+
+
+def planner_rate_bound(P: Params) -> np.ndarray:
+    """(3,) the planner's body-rate bound (the vehicle's, yaw rate capped by the planner's)."""
+    w = np.asarray(P.vehicle.omega_max_rad_s, dtype=float).copy()
+    w[2] = min(w[2], P.planner.yaw_rate_max_rad_s)
+    return w
+
+
+def visited_states(
+    res: SimResult,
+    fm: FlightMetrics,
+    tasks: np.ndarray,
+    wp1: np.ndarray,
+    wp2: np.ndarray,
+    n_per_flight: int,
+    pass_radius_m: float,
+    rate_bound: np.ndarray,
+    seed: int,
+    round_: int,
+) -> list[Visit]:
+    """``n_per_flight`` states of each flight, uniform over its control instants until arrival.
+
+    Parameters
+    ----------
+    res, fm : the flights (B vehicles) and their metrics (arrival time ``fm.tf_s``).
+    tasks : (B,) dataset task index of each flight (seeds the draw with ``seed``, ``round_``).
+    wp1, wp2 : (B, 3) the waypoints of each flight, m.
+    pass_radius_m : wp1 counts as passed once a flight came this close, m.
+    rate_bound : (3,) body rates are clipped to this (the planner's start must be feasible).
+    """
+    out = []
+    for b, task in enumerate(np.asarray(tasks, dtype=int)):
+        t_end = fm.tf_s[b] if np.isfinite(fm.tf_s[b]) else res.t[-1]
+        last = int(np.searchsorted(res.t, t_end, side="right"))  # instants 0 .. last-1
+        rng = np.random.default_rng([seed, STREAM_DAGGER, round_, int(task)])
+        d1 = np.linalg.norm(res.x[b, :last, quad.P] - wp1[b], axis=-1)
+        for k in np.sort(rng.integers(0, max(last, 1), n_per_flight)):
+            x = res.x[b, k].copy()
+            if not np.all(np.isfinite(x)):
+                continue
+            x[quad.Q] /= np.linalg.norm(x[quad.Q])
+            x[quad.W] = np.clip(x[quad.W], -rate_bound, rate_bound)
+            passed = bool(d1[: k + 1].min() <= pass_radius_m)
+            out.append(Visit(int(task), float(res.t[k]), x, wp1[b].copy(), wp2[b].copy(), passed))
+    return out
+
+
+def tail_pairs(
+    traj: Trajectory,
+    visit: Visit,
+    veh: quad.Vehicle,
+    period_s: float,
+    delay_s: float,
+    horizon_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (inputs (S, 13), targets (S, 4)) of the first ``horizon_s`` of a plan from a visit.
+
+    As :func:`paperlib.dataset.pairs.make_pairs`, with the visit's two waypoints in the
+    input; the first ``d`` controller steps are skipped (their delayed observation would
+    precede the plan), so the first pair's input is the visited state itself.
+    """
+    d = delay_steps(delay_s, period_s)
+    j = np.arange(d, d + max(1, round(horizon_s / period_s)))
+    x_in, T_in = states_at(traj, (j - d) * period_s, veh)
+    x_out, T_out = states_at(traj, (j + 1) * period_s, veh)
+    return network_input(x_in, T_in, visit.wp1, visit.wp2), network_target(x_out, T_out)
+
+
+def relabel_visits(P: Params, visits: list[Visit]) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
+    """Plan from each visit (runs on a Dask worker); pairs of the plans that succeed.
+
+    Returns
+    -------
+    inputs (S, 13), targets (S, 4), and a log with one row per visit: ``task``, ``t_s``,
+    ``passed``, ``status``, ``solve_s``, ``t_final_s`` (NaN if failed), ``row0``,
+    ``n_pairs`` (the visit's pairs are rows ``row0 .. row0 + n_pairs - 1``).
+    """
+    planner = _planner(P)
+    veh = P.vehicle.to_vehicle()
+    ins, outs, log = [np.zeros((0, N_IN))], [np.zeros((0, 4))], []
+    row0 = 0
+    for v in visits:
+        t0 = time.perf_counter()
+        try:
+            traj = planner.plan(v.planning_task(), strict=False)
+            status = traj.status.value
+        except Exception as err:  # a solver crash drops this state, not the round
+            traj, status = None, f"error: {type(err).__name__}: {err}"
+        n = 0
+        if traj is not None and traj.ok:
+            xi, yo = tail_pairs(
+                traj, v, veh, P.sim.control_period_s, P.dataset.delay_s, P.dagger.horizon_s
+            )
+            ins.append(xi)
+            outs.append(yo)
+            n = len(xi)
+        log.append(
+            {
+                "task": v.task,
+                "t_s": v.t_s,
+                "passed": v.passed,
+                "status": status,
+                "solve_s": time.perf_counter() - t0,
+                "t_final_s": traj.t_final if n else np.nan,
+                "row0": row0,
+                "n_pairs": n,
+            }
+        )
+        row0 += n
+    return np.concatenate(ins), np.concatenate(outs), pd.DataFrame(log)

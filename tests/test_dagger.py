@@ -1,0 +1,132 @@
+"""DAgger: visited states, relabelling by the planner, resumable plans, fine-tuning."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from paperlib import config, quad
+from paperlib.dagger import Visit, plan_visits, relabel_visits, visited_states
+from paperlib.dataset.pairs import delay_steps, make_pairs
+from paperlib.evaluation.metrics import path_metrics
+from paperlib.planning import Task, Trajectory
+from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.network import NetConfig
+from paperlib.policy.train import TrainConfig, train
+from paperlib.sim import SimResult
+
+P0 = config.load(Path(__file__).resolve().parents[1] / "params.yaml")
+PP = P0.planner.model_copy(update={"codegen": False, "nodes_min": 20, "nodes_max": 20})
+P = P0.model_copy(update={"planner": PP, "dataset": P0.dataset.model_copy(update={"n_workers": 1})})
+VEH = P.vehicle.to_vehicle()
+DT = P.sim.control_period_s
+TASK = Task([0.0, 0.0, 1.0], [[1.5, 0.8, 1.4], [2.5, -0.5, 1.0]], name="small")
+
+
+@pytest.fixture(scope="module")
+def optimal() -> Trajectory:
+    return MultiPhasePlanner(VEH, PP, P.d_tol_m).plan(TASK)
+
+
+def _visit_on(traj: Trajectory, k0: int) -> Visit:
+    x0 = traj.at(np.array([k0 * DT]), VEH)[0][0]
+    w1, w2 = traj.task.waypoints
+    return Visit(0, k0 * DT, x0, w1, w2, passed=k0 * DT > traj.wp_times[0])
+
+
+def test_relabelled_optimal_state_gives_the_optimal_pairs(optimal: Trajectory) -> None:
+    """Bellman: from a state of the optimal flight, the new pairs are that flight's pairs."""
+    k0 = int(0.5 * optimal.wp_times[0] / DT)
+    visit = _visit_on(optimal, k0)
+    assert np.linalg.norm(visit.x[quad.V]) > 1.0 and not visit.passed
+    xi, yo, log = relabel_visits(P, [visit])
+    h = round(P.dagger.horizon_s / DT)
+    assert xi.shape == (h, 13) and yo.shape == (h, 4) and log["n_pairs"].tolist() == [h]
+    assert log["status"].tolist() == ["success"]
+    ref = make_pairs(optimal, VEH, DT, P.dataset.delay_s, P.dataset.hover_tail_s)
+    j = k0 + delay_steps(P.dataset.delay_s, DT) + np.arange(h)  # the same controller times
+    dp = np.abs(xi[:, :6] - ref.inputs[j, :6]).max()
+    dv = np.abs(xi[:, 6:9] - ref.inputs[j, 6:9]).max()
+    assert dp < 0.005 and dv < 0.05, (dp, dv)  # one step off: 0.05 m and 0.2 m/s
+    np.testing.assert_allclose(xi[0, :9], ref.inputs[j[0], :9], atol=1e-6)  # the visit itself
+    # Body-rate targets: the rate switches fall a node apart in two discretisations, so
+    # the median (one step off: about 0.5 rad/s).
+    assert np.median(np.abs(yo[:, :3] - ref.targets[j, :3])) < 0.15
+
+
+def test_a_state_after_wp1_is_planned_to_the_hover_alone(optimal: Trajectory) -> None:
+    visit = _visit_on(optimal, int((optimal.wp_times[0] + 0.1) / DT))
+    assert visit.passed and visit.planning_task().n_waypoints == 1
+    xi, _, log = relabel_visits(P, [visit])
+    remaining = optimal.t_final - visit.t_s
+    assert log["t_final_s"].iloc[0] == pytest.approx(remaining, rel=0.03)
+    np.testing.assert_allclose(xi[0, :3], visit.wp1 - visit.x[:3], atol=1e-6)  # input: wp1
+
+
+def _straight_flight() -> tuple[SimResult, np.ndarray, np.ndarray]:
+    """One vehicle along x at 2 m/s past wp1 (0.1 m off the line) to wp2."""
+    t = np.arange(0, 2.5, DT)
+    x = np.zeros((1, len(t), 13))
+    x[0, :, 0], x[0, :, 2], x[0, :, 3] = 2.0 * t, 1.0, 2.0
+    x[0, :, quad.Q] = [2.0, 0.0, 0.0, 0.0]  # not normalised
+    x[0, :, quad.W] = [20.0, -20.0, 1.0]  # beyond the planner's bounds
+    n = len(t)
+    res = SimResult(t, x, np.zeros((1, n)), np.zeros((1, n, 4)), np.zeros((1, n, 14)))
+    return res, np.array([[2.0, 0.1, 1.0]]), np.array([[4.0, 0.0, 1.0]])
+
+
+def test_visited_states_until_arrival_with_the_passed_flag() -> None:
+    res, wp1, wp2 = _straight_flight()
+    fm = path_metrics(res.t, res.x, wp1[0], wp2[0], 0.2)
+    bound = np.array([10.0, 10.0, 0.0])
+    vs = visited_states(res, fm, np.array([7]), wp1, wp2, 200, 0.3, bound, seed=1, round_=0)
+    t = np.array([v.t_s for v in vs])
+    assert len(vs) == 200 and t.max() <= fm.tf_s[0] + 1e-9 and fm.tf_s[0] == pytest.approx(1.9)
+    t_pass = (2.0 - np.sqrt(0.3**2 - 0.1**2)) / 2.0  # first within 0.3 m of wp1
+    assert all(v.passed == (v.t_s >= t_pass - DT / 2) for v in vs)
+    assert 0 < np.mean([v.passed for v in vs]) < 1
+    for v in vs[:5]:
+        np.testing.assert_allclose(v.x[quad.Q], [1, 0, 0, 0])
+        np.testing.assert_allclose(v.x[quad.W], [10.0, -10.0, 0.0])
+        assert v.task == 7 and np.array_equal(v.wp2, wp2[0])
+    again = visited_states(res, fm, np.array([7]), wp1, wp2, 200, 0.3, bound, seed=1, round_=0)
+    other = visited_states(res, fm, np.array([7]), wp1, wp2, 200, 0.3, bound, seed=1, round_=1)
+    assert [v.t_s for v in again] == t.tolist() and [v.t_s for v in other] != t.tolist()
+
+
+def test_plans_are_kept_and_reused_by_fingerprint(optimal: Trajectory, tmp_path) -> None:
+    visits = [_visit_on(optimal, 10), _visit_on(optimal, 40)]
+    xi, yo, log = plan_visits(P, visits, tmp_path, progress=False)
+    (chunk,) = tmp_path.glob("*/chunk_*.npz")
+    stamp = chunk.stat().st_mtime_ns
+    xi2, yo2, log2 = plan_visits(P, visits, tmp_path, progress=False)  # nothing replanned
+    assert chunk.stat().st_mtime_ns == stamp
+    assert np.array_equal(xi, xi2) and np.array_equal(yo, yo2) and log.equals(log2)
+    h = round(P.dagger.horizon_s / DT)
+    assert log["row0"].tolist() == [0, h] and len(xi) == 2 * h
+    plan_visits(P, visits[:1], tmp_path, progress=False)  # other visits: other plans
+    assert not chunk.exists() and len(list(tmp_path.glob("*/chunk_*.npz"))) == 1
+
+
+def test_fine_tuning_starts_from_the_given_net() -> None:
+    rng = np.random.default_rng(0)
+    xi = rng.normal(size=(512, 13)).astype(np.float32)
+    yo = (xi[:, :4] * 2 + 1).astype(np.float32)
+    net = NetConfig(hidden=(16,), activation="softplus")
+    base = train(xi, yo, xi, yo, net, TrainConfig(epochs=3, batch_size=64), progress=False).model
+    ref = {k: v.clone() for k, v in base.state_dict().items()}
+    # Shifted data: fresh training would take new normalisation statistics; fine-tuning keeps
+    # the init's, and with a vanishing learning rate reproduces the init exactly.
+    fresh = train(xi + 5, yo, xi + 5, yo, net, TrainConfig(epochs=1, lr=1e-12), progress=False)
+    assert torch.allclose(fresh.model.in_mean, base.in_mean + 5, atol=1e-4)
+    tuned = train(
+        xi + 5, yo, xi + 5, yo, net, TrainConfig(epochs=1, lr=1e-12), progress=False, init=base
+    )
+    for k, v in tuned.model.state_dict().items():
+        torch.testing.assert_close(v, ref[k], atol=1e-6, rtol=0)
+    assert all(torch.equal(v, ref[k]) for k, v in base.state_dict().items())  # init untouched
+    with pytest.raises(ValueError, match="does not match"):
+        train(xi, yo, xi, yo, NetConfig(hidden=(8,)), TrainConfig(epochs=1), False, init=base)
