@@ -26,13 +26,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from distributed import as_completed
-from tqdm.auto import tqdm
 
 from paperlib.config import Params
 from paperlib.dagger import relabel as rl
 from paperlib.dataset import read_dataset
-from paperlib.dataset.generate import fingerprint, open_client
+from paperlib.dataset.generate import fingerprint, open_client, run_tasks
 from paperlib.dataset.tasks import sample_task, split_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import sim_with_delay
@@ -95,22 +93,17 @@ def plan_visits(
     todo = [c for c in range(len(chunks)) if not path[c].exists()]
     if todo:
         with open_client(P) as client:
-            futures = {
-                client.submit(rl.relabel_visits, P, chunks[c], key=f"dagger-{fp}-{c}", pure=False): c
-                for c in todo
-            }
-            bar = tqdm(
+            run_tasks(
+                client,
+                rl.relabel_visits,
+                P,
+                {c: chunks[c] for c in todo},
+                lambda c, out: _write_chunk(path[c], *out),
+                key=f"dagger-{fp}",
                 total=len(chunks),
-                initial=len(chunks) - len(todo),
-                unit="chunk",
                 desc="dagger plans",
-                disable=not progress,
+                progress=progress,
             )
-            with bar:
-                for fut in as_completed(futures):
-                    _write_chunk(path[futures[fut]], *fut.result())
-                    fut.release()
-                    bar.update(1)
     ins, outs, logs, row0 = [], [], [], 0
     for p in path:
         with np.load(p) as z:

@@ -19,7 +19,7 @@ import os
 import shutil
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -180,6 +180,38 @@ def open_client(P: Params) -> Iterator[Client]:
         yield client
 
 
+def run_tasks(
+    client: Client,
+    fn: Callable[[Params, Any], Any],
+    P: Params,
+    items: dict[int, Any],
+    on_result: Callable[[int, Any], None],
+    key: str,
+    total: int,
+    desc: str,
+    progress: bool = True,
+) -> None:
+    """Run ``fn(P, items[i])`` for each ``i`` on ``client``; ``on_result(i, result)`` as each lands.
+
+    The results are handled (written) one by one in the calling process, so what finished
+    is kept if the run is killed; a tqdm bar counts ``total`` items, those not in
+    ``items`` (done before) included. Dask keys are ``<key>-<i>``.
+    """
+    futures = {client.submit(fn, P, it, key=f"{key}-{i}", pure=False): i for i, it in items.items()}
+    bar = tqdm(
+        total=total,
+        initial=total - len(items),
+        desc=desc,
+        disable=not progress,
+        smoothing=0.1,
+    )
+    with bar:
+        for fut in as_completed(futures):
+            on_result(futures[fut], fut.result())
+            fut.release()
+            bar.update(1)
+
+
 def generate(
     P: Params, out_dir: str | Path, client: Client | None = None, progress: bool = True
 ) -> GenerationResult:
@@ -219,24 +251,17 @@ def generate(
             if client is None:
                 client = stack.enter_context(open_client(P))
             n_workers = sum(client.nthreads().values())
-            futures = {
-                client.submit(solve_shard, P, plan[s], key=f"cpc-shard-{fp}-{s}", pure=False): s
-                for s in todo
-            }
-            bar = tqdm(
+            run_tasks(
+                client,
+                solve_shard,
+                P,
+                {s: plan[s] for s in todo},
+                lambda s, tables: store.write_shard(out, s, plan[s], tables, fp),
+                key=f"cpc-shard-{fp}",
                 total=len(plan),
-                initial=len(plan) - len(todo),
-                unit="shard",
                 desc="cpc dataset",
-                disable=not progress,
-                smoothing=0.1,
+                progress=progress,
             )
-            with bar:
-                for fut in as_completed(futures):
-                    s = futures[fut]
-                    store.write_shard(out, s, plan[s], fut.result(), fp)
-                    fut.release()
-                    bar.update(1)
     _rebuild_index(out, P, plan, fp)
     return GenerationResult(
         out, len(plan), sorted(todo), rejected, time.perf_counter() - t0, n_workers
