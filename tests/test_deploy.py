@@ -406,7 +406,7 @@ def test_cli_dry_run(tiny_net, tmp_path, capsys) -> None:
 
 NEEDS_NET = pytest.mark.skipif(
     not (ROOT / "models" / "wncnet.ckpt").is_file(),
-    reason="needs the trained net models/wncnet.ckpt (dvc repro train)",
+    reason="needs the trained net models/wncnet.ckpt (dvc repro dagger)",
 )
 
 

@@ -177,7 +177,7 @@ def test_transition_odd_track_starts_with_minco(params) -> None:
 def test_transition_real_net_if_trained(params) -> None:
     ckpt = Path(__file__).resolve().parents[1] / "models" / "wncnet.ckpt"
     if not ckpt.exists():
-        pytest.skip("models/wncnet.ckpt not trained yet (dvc repro train)")
+        pytest.skip("models/wncnet.ckpt not trained yet (dvc repro dagger)")
     from paperlib.evaluation.sim_compare import load_policy
 
     policy, _ = load_policy(ckpt.parent)

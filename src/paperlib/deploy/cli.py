@@ -22,7 +22,7 @@ def load_policy(model: str | Path):
     path = Path(model)
     path = path / CHECKPOINT if path.is_dir() else path
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path} (train the net: dvc repro train)")
+        raise FileNotFoundError(f"no checkpoint at {path} (train the net: dvc repro dagger)")
     net, ck = load_checkpoint(path)
     return NumpyPolicy(net), ck
 
