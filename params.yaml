@@ -41,6 +41,7 @@ planner:                        # time-optimal planner (CasADi + IPOPT)
 
 dataset:                        # CPC dataset and state-control pairs (paper Sec. II-C, eqs. 6-7)
   n_tasks: 5000                 # two-waypoint tasks hover -> wp1 (within d_tol) -> hover at wp2 (paper: 37044)
+  d_tol_m: 0.1                  # the training plans pass wp1 within this: a margin to d_tol_m for the net (README), m
   min_leg_m: 1.0                # both legs at least this long (tasks are resampled until they are), m
   shard_size: 20                # task indices per shard: one Dask task and one Parquet shard each
   n_workers: 0                  # local Dask worker processes (1 thread each); 0 = one per CPU core
@@ -69,7 +70,7 @@ dagger:                         # DAgger (Ross et al. 2011): the planner relabel
   n_tasks: 2500                 # dataset tasks flown by the net per round (the first ones; train and val)
   states_per_task: 2            # states of each flight, uniform in time until the arrival, planned from
   horizon_s: 0.4                # pairs kept from each new plan: its first this many seconds (the pairs' delay skipped), s
-  pass_radius_m: 0.3            # wp1 counts as passed once the flight came this close (then: hover at wp2), m
+  pass_radius_m: 0.3            # wp1 counts as passed after a closest approach this close (then: hover at wp2), m
   t_max_s: 8.0                  # time limit of those flights, s
   epochs: 30                    # at most this many fine-tuning epochs per round (early stop as in train)
   lr: 0.0005                    # Adam learning rate of the fine-tuning (from the train stage's weights)
@@ -139,6 +140,7 @@ multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C,
 
 heading:                        # WN&CNets with heading constraints (paper Sec. III-E, eq. cpc:yaw)
   n_tasks: 2000                 # heading-constrained dataset tasks (same generator, own folder)
+  d_tol_m: 0.2                  # pass tolerance of their plans (the plain net's dataset.d_tol_m does not apply), m
   heading_range_deg: 90.0       # desired headings at wp1 and wp2 uniform in +-this, deg
   yaw_rate_max_rad_s: 3.0       # planner's yaw-rate bound for these tasks (the vehicle's), rad/s
   nodes_step: 20                # node counts rounded up to this (fewer solvers to compile)

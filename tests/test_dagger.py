@@ -28,7 +28,7 @@ TASK = Task([0.0, 0.0, 1.0], [[1.5, 0.8, 1.4], [2.5, -0.5, 1.0]], name="small")
 
 @pytest.fixture(scope="module")
 def optimal() -> Trajectory:
-    return MultiPhasePlanner(VEH, PP, P.d_tol_m).plan(TASK)
+    return MultiPhasePlanner(VEH, PP, P.dataset.d_tol_m).plan(TASK)
 
 
 def _visit_on(traj: Trajectory, k0: int) -> Visit:
@@ -85,8 +85,10 @@ def test_visited_states_until_arrival_with_the_passed_flag() -> None:
     vs = visited_states(res, fm, np.array([7]), wp1, wp2, 200, 0.3, bound, seed=1, round_=0)
     t = np.array([v.t_s for v in vs])
     assert len(vs) == 200 and t.max() <= fm.tf_s[0] + 1e-9 and fm.tf_s[0] == pytest.approx(1.9)
-    t_pass = (2.0 - np.sqrt(0.3**2 - 0.1**2)) / 2.0  # first within 0.3 m of wp1
-    assert all(v.passed == (v.t_s >= t_pass - DT / 2) for v in vs)
+    # passed after the closest approach (x = 2 m at t = 1 s), not on entering the 0.3 m
+    # radius (t = 0.86 s): until then a plan through wp1 is the right label
+    assert all(v.passed == (v.t_s > 1.0 + DT / 2) for v in vs)
+    assert any(0.86 < v.t_s < 1.0 and not v.passed for v in vs)
     assert 0 < np.mean([v.passed for v in vs]) < 1
     for v in vs[:5]:
         np.testing.assert_allclose(v.x[quad.Q], [1, 0, 0, 0])

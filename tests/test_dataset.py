@@ -225,9 +225,11 @@ def test_corrupted_shard_is_detected_and_regenerated(P, reference, client, tmp_p
 def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):
     out = tmp_path / "ds"
     shutil.copytree(reference, out)
-    P2 = P.model_copy(update={"d_tol_m": 0.25})
+    P2 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"d_tol_m": 0.25})})
     res = generate(P2, out, client=client, progress=False)
     assert res.computed == [0, 1, 2] and all("fingerprint" in r for r in res.rejected.values())
+    # the task's tolerance is the benchmarks' alone: the training plans keep theirs
+    assert fingerprint(P.model_copy(update={"d_tol_m": 0.25})) == fingerprint(P)
 
 
 KILLED_CHILD = """

@@ -135,3 +135,18 @@ def test_hover_error_is_the_largest_distance_in_the_window_after_arrival() -> No
     # The record ends before the window does: unknown, not held.
     fm = path_metrics(t, x, wp1, wp2, 0.2, check_s=5.0)
     assert np.isnan(fm.hover_err_m[0]) and not fm.held(0.3)[0]
+
+
+def test_crossing_the_goal_on_the_way_to_wp1_is_not_the_arrival() -> None:
+    # Along x through the goal (x = 1) to wp1 (x = 3), then back: t_f is the return.
+    t = np.arange(0.0, 4.0, 0.01)
+    x = np.zeros((1, len(t), quad.NX))
+    x[..., quad.Q] = [1, 0, 0, 0]
+    x[0, :, 0] = np.where(t <= 1.5, 2.0 * t, 3.0 - 2.0 * (t - 1.5))
+    x[0, :, 3] = np.where(t <= 1.5, 2.0, -2.0)
+    wp1, wp2 = np.array([3.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    fm = path_metrics(t, x, wp1, wp2, 0.2)
+    assert fm.wp1_err_m[0] == pytest.approx(0.0, abs=1e-9)
+    assert fm.wp1_t_s[0] == pytest.approx(1.5, abs=1e-6)
+    assert fm.tf_s[0] == pytest.approx(1.5 + 1.8 / 2.0, abs=1e-6)  # not 0.4 s, the fly-by
+    assert fm.vmax_m_s[0] == pytest.approx(2.0)

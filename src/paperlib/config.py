@@ -125,6 +125,8 @@ class DatasetParams(_Section):
     """CPC dataset generation and state-control pairs (paper Sec. II-C, eqs. 6-7)."""
 
     n_tasks: Annotated[int, Field(ge=1)]  #: two-waypoint tasks to plan
+    #: the plans pass wp1 within this (<= d_tol_m: the net learns a margin to the task's), m
+    d_tol_m: PosFloat
     min_leg_m: NonNegFloat  #: every leg (start-wp1, wp1-wp2) at least this long, m
     shard_size: Annotated[int, Field(ge=1)]  #: task indices per shard (one Dask task each)
     n_workers: Annotated[int, Field(ge=0)]  #: local worker processes; 0 = one per CPU core
@@ -160,7 +162,7 @@ class DaggerParams(_Section):
     n_tasks: Annotated[int, Field(ge=1)]  #: dataset tasks flown per round (the first ones)
     states_per_task: Annotated[int, Field(ge=1)]  #: visited states planned from, per flight
     horizon_s: PosFloat  #: pairs kept from each new plan: its first this many seconds, s
-    pass_radius_m: PosFloat  #: wp1 counts as passed once the flight came this close, m
+    pass_radius_m: PosFloat  #: wp1 counts as passed after a closest approach this close, m
     t_max_s: PosFloat  #: time limit of the flights that visit the states, s
     epochs: Annotated[int, Field(ge=1)]  #: at most this many fine-tuning epochs per round
     lr: PosFloat  #: Adam learning rate of the fine-tuning
@@ -254,6 +256,7 @@ class HeadingParams(_Section):
     """The ``heading`` stage: WN&CNets with heading constraints (paper Sec. III-E)."""
 
     n_tasks: Annotated[int, Field(ge=1)]  #: heading-constrained dataset tasks
+    d_tol_m: PosFloat  #: pass tolerance of the heading dataset's plans (its dataset.d_tol_m), m
     heading_range_deg: Annotated[float, Field(gt=0, le=180), Strict()]  #: headings in +-this
     yaw_rate_max_rad_s: NonNegFloat  #: planner's yaw-rate bound for these tasks (<= vehicle's)
     nodes_step: Annotated[int, Field(ge=1)]  #: node-count rounding for these tasks (solvers)

@@ -6,7 +6,10 @@ shift). A DAgger round flies the net on dataset tasks, picks states it visited, 
 time-optimal rest of each task from that state (a :class:`~paperlib.planning.Task` with a
 ``start_state``) and turns the first ``horizon_s`` of each plan into pairs (paper eq. 7).
 The network input keeps the task's two waypoints, as in the dataset, so a state after wp1
-was passed (within ``pass_radius_m``) is relabelled by a plan to the hover at wp2 alone.
+was passed is relabelled by a plan to the hover at wp2 alone. Passed means: the flight's
+closest approach so far came within ``pass_radius_m`` and the state is past it (moving
+away). A state still closing in on wp1 is planned through wp1, however near: marking it
+passed on entering the radius would teach the net to turn for wp2 there, before wp1.
 """
 
 from __future__ import annotations
@@ -34,8 +37,8 @@ class Visit:
     """A state the net visited on dataset task ``task``, ``t_s`` into the flight.
 
     ``x`` (13,) is the true state (quaternion renormalised, body rates within the
-    planner's bounds); ``wp1``, ``wp2`` (3,) the task's waypoints; ``passed``: wp1 was
-    already passed within the pass radius.
+    planner's bounds); ``wp1``, ``wp2`` (3,) the task's waypoints; ``passed``: the flight's
+    closest approach to wp1 so far was within the pass radius, and is behind it.
     """
 
     task: int
@@ -85,7 +88,7 @@ def visited_states(
     res, fm : the flights (B vehicles) and their metrics (arrival time ``fm.tf_s``).
     tasks : (B,) dataset task index of each flight (seeds the draw with ``seed``, ``round_``).
     wp1, wp2 : (B, 3) the waypoints of each flight, m.
-    pass_radius_m : wp1 counts as passed once a flight came this close, m.
+    pass_radius_m : wp1 counts as passed after a closest approach this close, m.
     rate_bound : (3,) body rates are clipped to this (the planner's start must be feasible).
     """
     out = []
@@ -100,7 +103,8 @@ def visited_states(
                 continue
             x[quad.Q] /= np.linalg.norm(x[quad.Q])
             x[quad.W] = np.clip(x[quad.W], -rate_bound, rate_bound)
-            passed = bool(d1[: k + 1].min() <= pass_radius_m)
+            closest = d1[: k + 1].min()
+            passed = bool(closest <= pass_radius_m and d1[k] > closest)
             out.append(Visit(int(task), float(res.t[k]), x, wp1[b].copy(), wp2[b].copy(), passed))
     return out
 

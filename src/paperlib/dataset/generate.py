@@ -84,7 +84,7 @@ def fingerprint(P: Params) -> str:
     """
     keep = {
         "seed": P.seed,
-        "d_tol_m": P.d_tol_m,
+        "d_tol_m": P.dataset.d_tol_m,
         "vehicle": P.vehicle.model_dump(),
         "box": P.box.model_dump(),
         "planner": P.planner.model_dump(),
@@ -106,11 +106,11 @@ def fingerprint(P: Params) -> str:
 def _planner(P: Params) -> MultiPhasePlanner:
     """This worker thread's planner for ``P`` (built once, then reused with its solvers)."""
     key = (
-        json.dumps([P.vehicle.model_dump(), P.planner.model_dump(), P.d_tol_m]),
+        json.dumps([P.vehicle.model_dump(), P.planner.model_dump(), P.dataset.d_tol_m]),
         threading.get_ident(),  # a planner's solvers are not shared between threads
     )
     if key not in _PLANNERS:
-        _PLANNERS[key] = MultiPhasePlanner(P.vehicle.to_vehicle(), P.planner, P.d_tol_m)
+        _PLANNERS[key] = MultiPhasePlanner(P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m)
     return _PLANNERS[key]
 
 

@@ -41,7 +41,11 @@ def heading_params(P: Params) -> Params:
         update={"yaw_rate_max_rad_s": h.yaw_rate_max_rad_s, "nodes_step": h.nodes_step}
     )
     ds = P.dataset.model_copy(
-        update={"n_tasks": h.n_tasks, "heading_range_deg": h.heading_range_deg}
+        update={
+            "n_tasks": h.n_tasks,
+            "heading_range_deg": h.heading_range_deg,
+            "d_tol_m": h.d_tol_m,
+        }
     )
     return P.model_copy(update={"planner": pl, "dataset": ds})
 

@@ -3,8 +3,10 @@
 * t_f: first time the path comes within the arrival radius of the final waypoint
   (interpolated between samples); for a planned trajectory it is read off its densely
   re-integrated path.
-* waypoint error: minimum distance of the path to the waypoint (continuous closest
-  approach between samples), before the arrival at the final waypoint.
+* waypoint error: minimum distance of the path to wp1 (continuous closest approach
+  between samples) over the whole record; the arrival (t_f) counts only from that closest
+  approach on, so a path to wp1 that crosses the final waypoint's sphere on the way has
+  not arrived there (a flight record ends soon after its arrival).
 * hover error: largest distance to the final waypoint over ``[t_f, t_f + check_s]``
   (NaN when the flight never arrived or its record ends before ``t_f + check_s``); the
   hover is held when it is at most ``hold.check_radius_m``.
@@ -28,8 +30,8 @@ class FlightMetrics:
     """Per-flight metrics, arrays of shape (B,).
 
     tf_s : arrival time at the final waypoint (NaN: never arrived), s.
-    wp1_err_m : closest approach to wp1 before arrival (whole flight if none), m.
-    vmax_m_s : peak speed before arrival, m/s.
+    wp1_err_m : closest approach to wp1 over the record, m.
+    vmax_m_s : peak speed before arrival (whole record if none), m/s.
     wp1_t_s : time of that closest approach to wp1, s.
     hover_err_m : largest distance to the final waypoint in the ``check_s`` after the
         arrival (NaN: not arrived, or not recorded that long), m.
@@ -66,20 +68,20 @@ def path_metrics(
     ``check_s`` (s) is the window after the arrival of the hover error.
     """
     pos = x[..., quad.P]
-    tf = sim.first_arrival(t, pos, wp2, arrival_radius)
-    before = t[None, :] <= np.where(np.isfinite(tf), tf, np.inf)[:, None]
-    # Closest approach restricted to samples before arrival (one past it, to keep the
-    # segment that crosses into the arrival sphere).
-    last = np.maximum(before.sum(axis=1), 2)
-    err, t_err, vmax = np.empty(len(pos)), np.empty(len(pos)), np.empty(len(pos))
-    hover = np.full(len(pos), np.nan)
-    d2 = np.linalg.norm(pos - np.broadcast_to(wp2, (len(pos), 3))[:, None], axis=-1)
-    w1 = np.broadcast_to(wp1, (len(pos), 3))
-    for b in range(len(pos)):
-        k = min(last[b] + 1, len(t))
-        d, at = sim.closest_approach(t[:k], pos[b : b + 1, :k], w1[b])
+    B = len(pos)
+    tf, err, t_err, vmax = (np.full(B, np.nan) for _ in range(4))
+    hover = np.full(B, np.nan)
+    d2 = np.linalg.norm(pos - np.broadcast_to(wp2, (B, 3))[:, None], axis=-1)
+    w1, w2 = np.broadcast_to(wp1, (B, 3)), np.broadcast_to(wp2, (B, 3))
+    for b in range(B):
+        d, at = sim.closest_approach(t, pos[b : b + 1], w1[b])
         err[b], t_err[b] = d[0], at[0]
-        vmax[b] = np.linalg.norm(x[b, :k, quad.V], axis=-1).max()
+        # the arrival counts from the segment of that closest approach on (a path to wp1
+        # that crosses the arrival sphere first has not arrived)
+        k0 = max(int(np.searchsorted(t, t_err[b], side="right")) - 1, 0)
+        tf[b] = sim.first_arrival(t[k0:], pos[b : b + 1, k0:], w2[b], arrival_radius)[0]
+        k = len(t) if np.isnan(tf[b]) else int(np.searchsorted(t, tf[b], side="right")) + 1
+        vmax[b] = np.linalg.norm(x[b, : min(k, len(t)), quad.V], axis=-1).max()
         if np.isfinite(tf[b]) and t[-1] >= tf[b] + check_s - 1e-9:
             window = (t >= tf[b]) & (t <= tf[b] + check_s + 1e-9)
             hover[b] = d2[b, window].max() if window.any() else d2[b, -1]
@@ -126,8 +128,13 @@ def fly_two_waypoint(
         ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s)
     arrived_at = np.full(len(x0), np.inf)
 
+    closest = np.full(len(x0), np.inf)  # to wp1 so far
+
     def stop(t: float, x: np.ndarray) -> np.ndarray:
+        d1 = np.linalg.norm(x[:, quad.P] - wp1, axis=-1)
+        closest[:] = np.minimum(closest, d1)
         near = np.linalg.norm(x[:, quad.P] - wp2, axis=-1) <= sp.arrival_radius_m
+        near &= d1 > closest  # past the closest approach to wp1 (path_metrics' arrival)
         arrived_at[near & ~np.isfinite(arrived_at)] = t
         return t >= arrived_at + settle_s
 
