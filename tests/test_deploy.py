@@ -473,9 +473,9 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
 @NEEDS_NET
 @pytest.mark.skip(
     reason="issue 8's target (every waypoint within 0.3 m) waits for a better net: in "
-    "paperlib.sim the DAgger net + transition passes track7 with E_max 1.03 m "
-    "(multi_waypoint.json); over MAVLink (35 ms latency instead of 30 ms) it overshoots "
-    "waypoint 1 through the geofence (x = 2.92 m > 2.9 m) and the failsafe ends the flight"
+    "paperlib.sim the DAgger net + transition passes track7 with E_max 0.94 m "
+    "(multi_waypoint.json); over MAVLink it overshoots waypoint 1 through the geofence "
+    "(x = 2.95 m > 2.9 m) and the failsafe ends the flight"
 )
 def test_track7_with_the_trained_net() -> None:
     t7 = load_track("track7")
