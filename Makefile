@@ -27,6 +27,7 @@ test: env
 
 bench: env
 	$(BIN)/python benchmarks/planner.py
+	$(BIN)/python benchmarks/tolerance.py -n 40
 
 clean-venv:
 	rm -rf $(VENV)
