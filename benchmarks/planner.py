@@ -66,8 +66,8 @@ def main() -> None:
     ap.add_argument(
         "--cpc-tol",
         type=float,
-        default=1e-8,
-        help="IPOPT tol of the CPC solves (README: Planner); the multi-phase uses params.yaml",
+        default=None,
+        help="IPOPT tol of the CPC solves (default: params.yaml's planner.tol, as the pipeline)",
     )
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: one per core)")
     ap.add_argument("--out", default="results")
@@ -76,7 +76,8 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     mp = MultiPhasePlanner(veh, P.planner, P.d_tol_m)
-    cpc = CPCPlanner(veh, P.planner.model_copy(update={"tol": a.cpc_tol}), P.d_tol_m)
+    cpc_tol = a.cpc_tol or P.planner.tol
+    cpc = CPCPlanner(veh, P.planner.model_copy(update={"tol": cpc_tol}), P.d_tol_m)
     rows = []
     compile_s = 0.0
     for i in range(a.n_fast):
@@ -154,7 +155,8 @@ def main() -> None:
         "fast_compile_total_s": compile_s,
         "fast_compiled_node_counts": int(df.fast_compiled.sum()),
         "n_cpc": len(cold),
-        "cpc_tol": a.cpc_tol,
+        "cpc_tol": cpc_tol,
+        "cpc_relax": list(cpc.relax),
         "cpc_cold_median_s": float(cold.cpc_cold_wall_s.median()) if len(cold) else None,
         "cpc_cold_success_rate": float(cold.cpc_cold_ok.mean()) if len(cold) else None,
         "cpc_cold_gap_median": float(np.median(cold_gap)) if len(cold_gap) else None,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from paperlib import config, quad
+from paperlib.dataset.tasks import sample_task
 from paperlib.planning import PlanningError, Status, Task, TaskError, Trajectory, validate
 from paperlib.planning.cpc import CPCPlanner
 from paperlib.planning.multiphase import MultiPhasePlanner
@@ -18,6 +19,7 @@ VEH = PARAMS.vehicle.to_vehicle()
 # Small, uncompiled NLPs keep the tests quick; the formulation is the one the pipeline uses.
 PP = PARAMS.planner.model_copy(update={"codegen": False, "nodes_min": 20, "nodes_max": 20})
 D_TOL = PARAMS.d_tol_m
+STREAM_BENCH = 11  # the task stream of benchmarks/planner.py
 TASK = Task([0.0, 0.0, 1.0], [[1.5, 0.8, 1.4], [2.5, -0.5, 1.0]], name="small")
 
 
@@ -62,6 +64,21 @@ def test_fast_and_cpc_agree(mp: MultiPhasePlanner, fast: Trajectory) -> None:
     cold = cpc.plan(TASK, strict=False)
     if cold.ok:  # a cold CPC may stop at a local optimum, never below the optimum
         assert cold.t_final >= fast.t_final * 0.99
+
+
+def test_relaxed_cpc_keeps_the_warm_start_optimum() -> None:
+    # Task 10 of the planner benchmark: CPC solved directly (relax=(0,)) left the
+    # multi-phase warm start and stopped 2.2 % above it; the relaxation homotopy does not.
+    # The last relaxation leaves the waypoint within d_tol (checked by validation).
+    P = PARAMS.planner.model_copy(update={"codegen": False})
+    task = sample_task(PARAMS.seed, 10, PARAMS.box, 1.0, STREAM_BENCH)
+    fast = MultiPhasePlanner(VEH, P, D_TOL).plan(task)
+    warm = CPCPlanner(VEH, P, D_TOL).plan(task, warm_start=fast)
+    assert [eps for eps, *_ in warm.stats["relax_stages"]] == [1e-3, 1e-5, 1e-7, 1e-9]
+    assert fast.t_final <= warm.t_final * 1.001 and warm.t_final <= fast.t_final * 1.005
+    assert warm.ok and validate(warm, VEH, D_TOL, 0.02) == []
+    with pytest.raises(ValueError, match="the last <= 1e-6"):
+        CPCPlanner(VEH, P, D_TOL, relax=(1e-3, 1e-5))
 
 
 def test_vertical_climb_between_analytic_bounds() -> None:

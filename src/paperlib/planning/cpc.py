@@ -8,14 +8,22 @@ and node ``k`` a progress ``lambda`` (1 = not yet passed), a switch ``mu`` and a
     mu_k^j (|p_{k+1} - w_j|^2 [+ dpsi^2] - nu_k^j) = 0,   0 <= nu <= d_tol^2
     lambda_k^j <= lambda_k^{j+1}          (subsequence: waypoints in order)
 
-The complementarity makes this NLP hard: started from a straight line it often stops
-at a local optimum. Warm-started from :class:`~paperlib.planning.multiphase.MultiPhasePlanner`
-it reaches the same optimum (see ``benchmarks/planner.py``).
+The complementarity makes this NLP hard (a mathematical program with complementarity
+constraints, where no constraint qualification holds): IPOPT, started on it directly,
+wanders off even a good warm start. :meth:`CPCPlanner.plan` therefore solves a Scholtes
+relaxation homotopy (Scholtes 2001), ``|mu (e - nu)| <= eps`` for ``eps`` in ``relax``
+(default 1e-3, 1e-5, 1e-7, 1e-9 m²), each solve started from the last. The last ``eps``
+lets the waypoint be passed at most ``eps / (2 d_tol)`` (2.5e-9 m) beyond ``d_tol``, far
+below IPOPT's own constraint tolerance; ``eps = 0`` exactly is the degenerate problem
+again, on which IPOPT often fails to converge (``Error_In_Step_Computation``).
+Warm-started from :class:`~paperlib.planning.multiphase.MultiPhasePlanner` CPC reaches the
+same optimum (see ``benchmarks/planner.py``).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
@@ -33,8 +41,19 @@ class CPCPlanner:
 
     name = "cpc"
 
-    def __init__(self, vehicle: quad.Vehicle, params: PlannerParams, d_tol: float) -> None:
-        self.veh, self.pp, self.d_tol = vehicle, params, d_tol
+    def __init__(
+        self,
+        vehicle: quad.Vehicle,
+        params: PlannerParams,
+        d_tol: float,
+        relax: Sequence[float] = (1e-3, 1e-5, 1e-7, 1e-9),
+    ) -> None:
+        if not relax or not 0.0 <= relax[-1] <= 1e-6 or any(e < 0 for e in relax):
+            raise ValueError(
+                f"relax {tuple(relax)}: each eps must be >= 0 and the last <= 1e-6 m² "
+                "(the complementarity of CPC, relaxed by the last eps, is the problem solved)"
+            )
+        self.veh, self.pp, self.d_tol, self.relax = vehicle, params, d_tol, tuple(relax)
         self._F = quad.rk4_casadi(vehicle, params.rk4_substeps)
         self._solvers: dict[tuple, tuple] = {}
 
@@ -69,6 +88,7 @@ class CPCPlanner:
                 err = ca.horzcat(*[tr.heading_error(X[6:10, k + 1], psi[j]) for k in range(N)])
                 e = e + err**2
             dist.append(mu[j, :] * (e - nu[j, :]))
+        comp = sum(len(v) for v in lb), M * N  # rows of the complementarity (relaxed by eps)
         g.append(ca.vec(ca.vertcat(*dist)))
         lb.append(np.zeros(M * N))
         ub.append(np.zeros(M * N))
@@ -97,7 +117,7 @@ class CPCPlanner:
         ubx = np.concatenate(
             [xu, uu, [120.0], lamu.ravel("F"), np.ones(M * N), np.full(M * N, self.d_tol**2)]
         )
-        built = (solver, lbx, ubx, np.concatenate(lb), np.concatenate(ub))
+        built = (solver, lbx, ubx, np.concatenate(lb), np.concatenate(ub), comp)
         self._solvers[key] = built
         return built
 
@@ -117,7 +137,9 @@ class CPCPlanner:
         M = task.n_waypoints
         N = n_nodes or (len(warm_start.u) if warm_start else sum(tr.nodes_for_legs(task, self.pp)))
         t0 = time.perf_counter()
-        solver, lbx, ubx, lbg, ubg = self._build(N, M, task.headings is not None, task.end_hover)
+        solver, lbx, ubx, lbg, ubg, comp = self._build(
+            N, M, task.headings is not None, task.end_hover
+        )
         setup_s = time.perf_counter() - t0
         s = np.linspace(0.0, 1.0, N + 1)
         if warm_start is not None:
@@ -140,8 +162,23 @@ class CPCPlanner:
         psi = task.headings if task.headings is not None else np.zeros(M)
         par = np.concatenate([task.initial_state, task.waypoints.ravel(), psi])
         ubg = np.concatenate([ubg[:-1], [t_max]])
-        z, stats = tr.solve(solver, x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
-        stats.update(solver=self.name, setup_s=setup_s, nodes=[N], warm=warm_start is not None)
+        rows = slice(comp[0], comp[0] + comp[1])
+        z, iters, solve_s, stages = z0, 0, 0.0, []
+        for eps in self.relax:
+            lbg, ubg = lbg.copy(), ubg.copy()
+            lbg[rows], ubg[rows] = -eps, eps
+            z, stats = tr.solve(solver, x0=z, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
+            iters, solve_s = iters + stats["iterations"], solve_s + stats["solve_s"]
+            stages.append((eps, stats["return_status"], stats["iterations"]))
+        stats.update(
+            solver=self.name,
+            setup_s=setup_s,
+            nodes=[N],
+            warm=warm_start is not None,
+            iterations=iters,
+            solve_s=solve_s,
+            relax_stages=stages,
+        )
         nx = quad.NX * (N + 1)
         X = z[:nx].reshape(N + 1, quad.NX)
         U = z[nx : nx + quad.NU * N].reshape(N, quad.NU)
