@@ -239,6 +239,7 @@ stages:
       -p params_path params.yaml -p heading_dir data/heading -p results_dir results
     deps:
       - notebooks/07_heading.ipynb
+      - src/paperlib/dagger
       - src/paperlib/dataset
       - src/paperlib/planning
       - src/paperlib/policy
@@ -259,6 +260,7 @@ stages:
       - train
       - tracking
       - hold
+      - dagger
       - heading
     outs:
       - data/heading:
@@ -273,13 +275,21 @@ stages:
           cache: false
       - results/tables/heading_train_history.csv:
           cache: false
+      - results/tables/heading_dagger_rounds.csv:
+          cache: false
+      - results/tables/heading_dagger_history.csv:
+          cache: false
     metrics:
       - results/metrics/heading.json:
           cache: false
       - results/metrics/heading_train.json:
           cache: false
+      - results/metrics/heading_dagger.json:
+          cache: false
     plots:
       - results/figures/heading.png:
           cache: false
       - results/figures/heading_train_loss.png:
+          cache: false
+      - results/figures/heading_dagger.png:
           cache: false

@@ -155,3 +155,6 @@ heading:                        # WN&CNets with heading constraints (paper Sec. 
   paper_wp1_m: [0.0, 1.0, 1.4]
   paper_wp2_m: [2.0, -1.0, 1.0]
   paper_headings_deg: [-60.0, 0.0]   # heading at wp1 and at the final hover (paper), deg
+  dagger_rounds: 0              # DAgger rounds for the heading net, with the dagger section's settings (0: behaviour cloning only; 2 did not help, README)
+  dagger_n_tasks: 250           # heading dataset tasks flown per round (dagger.states_per_task visits each)
+  dagger_max_iter: 500          # IPOPT iteration cap of those plans (the dataset's 3000 let a failing plan run 20-80 s)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -132,3 +133,28 @@ def test_fine_tuning_starts_from_the_given_net() -> None:
     assert all(torch.equal(v, ref[k]) for k, v in base.state_dict().items())  # init untouched
     with pytest.raises(ValueError, match="does not match"):
         train(xi, yo, xi, yo, NetConfig(hidden=(8,)), TrainConfig(epochs=1), False, init=base)
+
+
+def test_a_heading_visit_is_planned_with_its_headings_in_the_heading_layout() -> None:
+    """Bellman with headings: from a state of the optimal heading-constrained flight the
+    plan takes the rest of that flight's time, and the pairs carry the heading errors."""
+    from paperlib.evaluation.heading import heading_params
+
+    Ph = heading_params(P)
+    hd = np.array([0.6, -0.4])
+    opt = MultiPhasePlanner(VEH, Ph.planner, Ph.dataset.d_tol_m).plan(
+        dataclasses.replace(TASK, headings=hd)
+    )
+    k0 = int(0.5 * opt.wp_times[0] / DT)
+    x0 = opt.at(np.array([k0 * DT]), VEH)[0][0]
+    visit = Visit(0, k0 * DT, x0, *TASK.waypoints, passed=False, headings=hd)
+    np.testing.assert_allclose(visit.planning_task().headings, hd)
+    xi, yo, log = relabel_visits(Ph, [visit])
+    h = round(P.dagger.horizon_s / DT)
+    assert xi.shape == (h, 14) and yo.shape == (h, 4), xi.shape
+    assert log["status"].tolist() == ["success"]
+    assert log["t_final_s"].iloc[0] == pytest.approx(opt.t_final - visit.t_s, rel=0.03)
+    yaw = quad.quat_to_euler(x0[quad.Q])[2]
+    np.testing.assert_allclose(xi[0, 11:13], quad.wrap_angle(hd - yaw), atol=1e-9)
+    passed = dataclasses.replace(visit, passed=True)
+    np.testing.assert_allclose(passed.planning_task().headings, hd[1:])

@@ -31,7 +31,14 @@ TINY = {
         "flower_t_max_s": 2.0,
     },
     "transition": {"rollout_t_max_s": 0.5},
-    "heading": {"n_tasks": 6, "eval_n_tasks": 3, "t_max_s": 3.0, "settle_s": 0.2},
+    "heading": {
+        "n_tasks": 6,
+        "eval_n_tasks": 3,
+        "t_max_s": 3.0,
+        "settle_s": 0.2,
+        "dagger_rounds": 1,
+        "dagger_n_tasks": 3,
+    },
 }
 
 
@@ -170,6 +177,15 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     assert "in_dpsi_wp1" in names and "in_yaw" not in names
     for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):
         assert (tiny_run / "data" / "heading" / "model" / f).stat().st_size > 0
+        assert (tiny_run / "data" / "heading" / "model_dagger" / f).stat().st_size > 0
+    hdg = json.loads((res / "metrics" / "heading_dagger.json").read_text())
+    (h0,) = hdg["per_round"]  # the heading net's round: 14-input pairs added to its own
+    assert hdg["tasks_flown"] <= 3 and h0["visits"] == 2 * hdg["tasks_flown"]
+    assert (
+        h0["train_pairs"] + h0["val_pairs"]
+        == hd["n_train_pairs"] + hd["n_val_pairs"] + h0["new_pairs"]
+    )
+    assert hd["dagger_rounds"] == 1 and 0 <= hd["bc"]["success_rate"] <= 1
     figs = (
         "cpc_dataset",
         "train_loss",
@@ -178,6 +194,7 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
         "delay_sweep",
         "multi_waypoint",
         "heading",
+        "heading_dagger",
     )
     for fig in figs:
         assert (res / "figures" / f"{fig}.png").stat().st_size > 1000

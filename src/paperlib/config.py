@@ -271,6 +271,9 @@ class HeadingParams(_Section):
     paper_wp1_m: Vec3  #: first waypoint, passed with heading paper_headings_deg[0], m
     paper_wp2_m: Vec3  #: final waypoint, hover with heading paper_headings_deg[1], m
     paper_headings_deg: tuple[Float, Float]  #: desired headings (paper: -60 and 0), deg
+    dagger_rounds: Annotated[int, Field(ge=0)]  #: DAgger rounds for the heading net (0: none)
+    dagger_n_tasks: Annotated[int, Field(ge=1)]  #: heading dataset tasks flown per round
+    dagger_max_iter: Annotated[int, Field(ge=1)]  #: IPOPT iteration cap of the relabelling plans
 
 
 class Params(_Section):

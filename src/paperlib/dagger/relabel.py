@@ -10,6 +10,8 @@ was passed is relabelled by a plan to the hover at wp2 alone. Passed means: the 
 closest approach so far came within ``pass_radius_m`` and the state is past it (moving
 away). A state still closing in on wp1 is planned through wp1, however near: marking it
 passed on entering the radius would teach the net to turn for wp2 there, before wp1.
+With desired headings (the heading net, paper Sec. III-E) the plans keep the task's
+headings at the waypoints they still pass, and the pairs take the heading layout.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from paperlib.dataset.generate import _planner
 from paperlib.dataset.pairs import delay_steps, states_at
 from paperlib.evaluation.metrics import FlightMetrics
 from paperlib.planning import Task, Trajectory
-from paperlib.policy.layout import N_IN, network_input, network_target
+from paperlib.policy.layout import input_names, network_input, network_target
 from paperlib.sim import SimResult
 
 STREAM_DAGGER = 5  #: RNG stream of the visited-state draws (tasks use streams 0-4)
@@ -38,7 +40,8 @@ class Visit:
 
     ``x`` (13,) is the true state (quaternion renormalised, body rates within the
     planner's bounds); ``wp1``, ``wp2`` (3,) the task's waypoints; ``passed``: the flight's
-    closest approach to wp1 so far was within the pass radius, and is behind it.
+    closest approach to wp1 so far was within the pass radius, and is behind it;
+    ``headings`` (2,) the task's desired headings at wp1 and wp2, rad (None: free heading).
     """
 
     task: int
@@ -47,14 +50,19 @@ class Visit:
     wp1: np.ndarray
     wp2: np.ndarray
     passed: bool
+    headings: np.ndarray | None = None
 
     def planning_task(self) -> Task:
         """The rest of the task from this state: through wp1 (unless passed) to hover at wp2."""
         wps = self.wp2[None] if self.passed else np.stack([self.wp1, self.wp2])
+        hd = self.headings
+        if hd is not None and self.passed:
+            hd = hd[1:]
         yaw = float(quad.quat_to_euler(self.x[quad.Q])[2])
         return Task(
             self.x[quad.P],
             wps,
+            headings=hd,
             start_yaw=yaw,
             end_hover=True,
             name=f"dagger-{self.task}-{self.t_s:.2f}",
@@ -80,6 +88,7 @@ def visited_states(
     rate_bound: np.ndarray,
     seed: int,
     round_: int,
+    headings: np.ndarray | None = None,
 ) -> list[Visit]:
     """``n_per_flight`` states of each flight, uniform over its control instants until arrival.
 
@@ -90,6 +99,7 @@ def visited_states(
     wp1, wp2 : (B, 3) the waypoints of each flight, m.
     pass_radius_m : wp1 counts as passed after a closest approach this close, m.
     rate_bound : (3,) body rates are clipped to this (the planner's start must be feasible).
+    headings : (B, 2) desired headings of each flight at wp1 and wp2, rad (None: free).
     """
     out = []
     for b, task in enumerate(np.asarray(tasks, dtype=int)):
@@ -105,7 +115,10 @@ def visited_states(
             x[quad.W] = np.clip(x[quad.W], -rate_bound, rate_bound)
             closest = d1[: k + 1].min()
             passed = bool(closest <= pass_radius_m and d1[k] > closest)
-            out.append(Visit(int(task), float(res.t[k]), x, wp1[b].copy(), wp2[b].copy(), passed))
+            hd = None if headings is None else np.asarray(headings[b], dtype=float).copy()
+            out.append(
+                Visit(int(task), float(res.t[k]), x, wp1[b].copy(), wp2[b].copy(), passed, hd)
+            )
     return out
 
 
@@ -127,7 +140,8 @@ def tail_pairs(
     j = np.arange(d, d + max(1, round(horizon_s / period_s)))
     x_in, T_in = states_at(traj, (j - d) * period_s, veh)
     x_out, T_out = states_at(traj, (j + 1) * period_s, veh)
-    return network_input(x_in, T_in, visit.wp1, visit.wp2), network_target(x_out, T_out)
+    xi = network_input(x_in, T_in, visit.wp1, visit.wp2, visit.headings)
+    return xi, network_target(x_out, T_out)
 
 
 def relabel_visits(P: Params, visits: list[Visit]) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
@@ -135,13 +149,14 @@ def relabel_visits(P: Params, visits: list[Visit]) -> tuple[np.ndarray, np.ndarr
 
     Returns
     -------
-    inputs (S, 13), targets (S, 4), and a log with one row per visit: ``task``, ``t_s``,
-    ``passed``, ``status``, ``solve_s``, ``t_final_s`` (NaN if failed), ``row0``,
+    inputs (S, 13) (14 with headings), targets (S, 4), and a log with one row per visit:
+    ``task``, ``t_s``, ``passed``, ``status``, ``solve_s``, ``t_final_s`` (NaN if failed), ``row0``,
     ``n_pairs`` (the visit's pairs are rows ``row0 .. row0 + n_pairs - 1``).
     """
     planner = _planner(P)
     veh = P.vehicle.to_vehicle()
-    ins, outs, log = [np.zeros((0, N_IN))], [np.zeros((0, 4))], []
+    n_in = len(input_names(bool(visits) and visits[0].headings is not None))
+    ins, outs, log = [np.zeros((0, n_in))], [np.zeros((0, 4))], []
     row0 = 0
     for v in visits:
         t0 = time.perf_counter()

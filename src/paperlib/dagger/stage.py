@@ -6,7 +6,10 @@ plans from each on Dask (:func:`~paperlib.dagger.relabel.relabel_visits`), adds 
 to those of every earlier round and of the dataset, and fine-tunes the net from its
 weights. New pairs of validation tasks go to the validation split. The plans of a round
 are written in chunks under ``work_dir`` as they land: a killed run resumes (chunks whose
-fingerprint, i.e. the planner's and the visits', matches are kept).
+fingerprint, i.e. the planner's and the visits', matches are kept). With ``heading`` the
+same rounds relabel the heading net (paper Sec. III-E) on tasks of a heading-constrained
+dataset (``P`` from :func:`paperlib.evaluation.heading.heading_params`): the flights and
+plans keep each task's desired headings and the pairs take the heading layout.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from paperlib.config import Params
 from paperlib.dagger import relabel as rl
 from paperlib.dataset import read_dataset
 from paperlib.dataset.generate import fingerprint, open_client, run_tasks
+from paperlib.dataset.headings import with_headings
 from paperlib.dataset.tasks import sample_task, split_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import sim_with_delay
@@ -48,17 +52,31 @@ def _tasks(P: Params, data_dir: str | Path) -> list[int]:
     return [i for i in range(min(P.dagger.n_tasks, P.dataset.n_tasks)) if i in solved]
 
 
-def fly(P: Params, model: WNCNet, ids: list[int]) -> tuple[Any, Any, np.ndarray, np.ndarray]:
-    """Fly dataset tasks ``ids`` with the net alone; (SimResult, FlightMetrics, wp1, wp2)."""
+def fly(
+    P: Params, model: WNCNet, ids: list[int], heading: bool = False
+) -> tuple[Any, Any, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Fly dataset tasks ``ids`` with the net alone; (SimResult, FlightMetrics, wp1, wp2,
+    desired headings (B, 2) or None)."""
     tasks = [sample_task(P.seed, i, P.box, P.dataset.min_leg_m) for i in ids]
+    if heading:
+        r = P.dataset.heading_range_deg
+        tasks = [with_headings(t, P.seed, i, r) for t, i in zip(tasks, ids, strict=True)]
     starts = np.stack([t.start for t in tasks])
     wp1 = np.stack([t.waypoints[0] for t in tasks])
     wp2 = np.stack([t.waypoints[1] for t in tasks])
+    hd = np.stack([t.headings for t in tasks]) if heading else None
     sp = sim_with_delay(P.sim, P.dataset.delay_s)
     res, fm, _ = fly_two_waypoint(
-        NumpyPolicy(model), starts, wp1, wp2, P.vehicle.to_vehicle(), sp, P.dagger.t_max_s
+        NumpyPolicy(model),
+        starts,
+        wp1,
+        wp2,
+        P.vehicle.to_vehicle(),
+        sp,
+        P.dagger.t_max_s,
+        headings=hd,
     )
-    return res, fm, wp1, wp2
+    return res, fm, wp1, wp2, hd
 
 
 def visits_fingerprint(P: Params, visits: list[rl.Visit]) -> str:
@@ -68,7 +86,8 @@ def visits_fingerprint(P: Params, visits: list[rl.Visit]) -> str:
     h.update(json.dumps(keep).encode())
     h.update(inspect.getsource(rl).encode())
     for v in visits:
-        h.update(np.concatenate([[v.task, v.t_s, v.passed], v.x, v.wp1, v.wp2]).tobytes())
+        hd = [] if v.headings is None else v.headings
+        h.update(np.concatenate([[v.task, v.t_s, v.passed], v.x, v.wp1, v.wp2, hd]).tobytes())
     return h.hexdigest()[:16]
 
 
@@ -142,19 +161,22 @@ def run_dagger(
     work_dir: str | Path,
     results_dir: str | Path,
     progress: bool = True,
+    heading: bool = False,
+    tag: str = "dagger",
 ) -> dict[str, Any]:
     """Run ``dagger.rounds`` rounds from the net in ``bc_dir``; export the result to ``model_dir``.
 
-    Writes ``results_dir/metrics/dagger.json``, ``tables/dagger_rounds.csv``,
-    ``tables/dagger_history.csv`` and ``figures/dagger.png``. With ``rounds: 0`` the net
-    of ``bc_dir`` is exported unchanged.
+    Writes ``results_dir/metrics/<tag>.json``, ``tables/<tag>_rounds.csv``,
+    ``tables/<tag>_history.csv`` and ``figures/<tag>.png``. With ``rounds: 0`` the net
+    of ``bc_dir`` is exported unchanged. ``heading``: the heading net and its dataset
+    (module doc).
     """
     data_dir, res = Path(data_dir), Path(results_dir)
     model, ck = load_checkpoint(Path(bc_dir) / CHECKPOINT)
-    net, cfg = configs(P)
+    net, cfg = configs(P, heading)
     cfg = replace(cfg, epochs=P.dagger.epochs, lr=P.dagger.lr)
-    xi, yo = load_pairs(data_dir / "pairs" / "train.parquet")
-    xv, yv = load_pairs(data_dir / "pairs" / "val.parquet")
+    xi, yo = load_pairs(data_dir / "pairs" / "train.parquet", heading)
+    xv, yv = load_pairs(data_dir / "pairs" / "val.parquet", heading)
     is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
     ids = _tasks(P, data_dir)
     rate_bound = rl.planner_rate_bound(P)
@@ -162,7 +184,7 @@ def run_dagger(
     new_va: list[tuple[np.ndarray, np.ndarray]] = []
     rounds, histories = [], []
     for r in range(P.dagger.rounds):
-        sim_res, fm, wp1, wp2 = fly(P, model, ids)
+        sim_res, fm, wp1, wp2, hd = fly(P, model, ids, heading)
         visits = rl.visited_states(
             sim_res,
             fm,
@@ -174,6 +196,7 @@ def run_dagger(
             rate_bound,
             P.seed,
             r,
+            hd,
         )
         di, do, log = plan_visits(P, visits, Path(work_dir) / f"round_{r}", progress)
         val_rows = np.repeat(is_val[log["task"].to_numpy()], log["n_pairs"].to_numpy())
@@ -205,7 +228,7 @@ def run_dagger(
         histories.append(result.history.assign(round=r))
     final = {}
     if P.dagger.rounds:  # the final net flown on the same tasks
-        _, fm, _, _ = fly(P, model, ids)
+        _, fm, *_ = fly(P, model, ids, heading)
         final = {f"final_flown_{k}": v for k, v in _success(P, fm).items()}
     meta = {**ck["meta"], "dagger": P.dagger.model_dump(), "dagger_rounds": rounds}
     dev = export_model(model, model_dir, meta, xv[:2000])
@@ -219,11 +242,11 @@ def run_dagger(
     }
     for sub in ("metrics", "tables", "figures"):
         (res / sub).mkdir(parents=True, exist_ok=True)
-    (res / "metrics" / "dagger.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    tab.to_csv(res / "tables" / "dagger_rounds.csv", index=False)
+    (res / "metrics" / f"{tag}.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    tab.to_csv(res / "tables" / f"{tag}_rounds.csv", index=False)
     hist = pd.concat(histories, ignore_index=True) if histories else pd.DataFrame()
-    hist.to_csv(res / "tables" / "dagger_history.csv", index=False)
-    _figure(tab, final, hist, res / "figures" / "dagger.png")
+    hist.to_csv(res / "tables" / f"{tag}_history.csv", index=False)
+    _figure(tab, final, hist, res / "figures" / f"{tag}.png")
     return metrics
 
 

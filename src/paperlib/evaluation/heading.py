@@ -1,6 +1,7 @@
 """The ``heading`` stage: WN&CNets with heading constraints (paper Sec. III-E, Fig. exp5).
 
-The same generator, pairs, training and export as the free-heading net, on tasks with
+The same generator, pairs, training, DAgger rounds (``heading.dagger_rounds``, with the
+``dagger`` section's settings) and export as the free-heading net, on tasks with
 desired headings at wp1 and wp2 (:mod:`paperlib.dataset.headings`) and the 14-input
 layout (:data:`paperlib.policy.HEADING_INPUT_NAMES`).
 
@@ -25,9 +26,11 @@ import pandas as pd
 
 from paperlib import quad, sim
 from paperlib.config import Params
+from paperlib.dagger.stage import run_dagger
 from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
 from paperlib.dataset.headings import attach
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
+from paperlib.evaluation.sim_compare import load_policy
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.export import NumpyPolicy
@@ -48,6 +51,15 @@ def heading_params(P: Params) -> Params:
         }
     )
     return P.model_copy(update={"planner": pl, "dataset": ds})
+
+
+def dagger_params(P: Params) -> Params:
+    """:func:`heading_params` with the heading net's DAgger rounds, task count and the
+    relabelling plans' iteration cap."""
+    Ph, h = heading_params(P), P.heading
+    dg = P.dagger.model_copy(update={"rounds": h.dagger_rounds, "n_tasks": h.dagger_n_tasks})
+    pl = Ph.planner.model_copy(update={"max_iter": h.dagger_max_iter})
+    return Ph.model_copy(update={"dagger": dg, "planner": pl})
 
 
 def eval_params(P: Params) -> Params:
@@ -125,7 +137,19 @@ def run_heading(
     result, train_m = run_train(
         Ph, data / "dataset" / "pairs", data / "model", res_dir, progress, True, "heading_train"
     )
-    policy = NumpyPolicy(result.model)
+    policy_bc = NumpyPolicy(result.model)
+    run_dagger(  # with dagger_rounds 0 it exports the behaviour-cloned net unchanged
+        dagger_params(P),
+        data / "dataset",
+        data / "model",
+        data / "model_dagger",
+        data / "dagger",
+        res_dir,
+        progress,
+        heading=True,
+        tag="heading_dagger",
+    )
+    policy = load_policy(data / "model_dagger")[0]
 
     generate(Pe, data / "bench", progress=progress)
     trajs = attach(trajectories(read_dataset(data / "bench")), Pe)
@@ -136,31 +160,12 @@ def run_heading(
     wp2 = np.stack([tk.waypoints[1] for tk in tasks])
     hd = np.stack([tk.headings for tk in tasks])
     h = P.heading
-    t0 = time.perf_counter()
-    fr, net, _ = fly_two_waypoint(
-        policy,
-        starts,
-        wp1,
-        wp2,
-        veh,
-        P.sim,
-        h.t_max_s,
-        settle_s=h.settle_s,
-        headings=hd,
-        hold=P.hold,
-        tracking=P.tracking,
-    )
-    rollout_s = time.perf_counter() - t0
-    e1, e2 = heading_errors(fr.t, fr.x, net, hd, h.settle_s)
     cpc = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m) for i in ids]
     cpc_tf = np.array([m.tf_s[0] for m in cpc])
     cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
+    bc = _fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf)
+    net, e1, e2, ok, rollout_s = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)[:5]
     arrived = np.isfinite(net.tf_s)
-    ok = (
-        net.success(h.success_wp1_radius_m, P.hold.check_radius_m)
-        & (e1 <= h.success_wp1_heading_deg)
-        & (np.nan_to_num(e2, nan=np.inf) <= h.success_wp2_heading_deg)
-    )
     df = pd.DataFrame(
         {
             "task": ids,
@@ -230,6 +235,8 @@ def run_heading(
             f"within {h.success_wp2_heading_deg} deg"
         ),
         "rollout_wall_s": rollout_s,
+        "dagger_rounds": h.dagger_rounds,
+        "bc": bc[5],
         "paper_flight": {
             k: float(v) if np.isfinite(v) else None  # None: never arrived
             for k, v in {
@@ -243,25 +250,30 @@ def run_heading(
         },
     }
     (res_dir / "metrics" / "heading.json").write_text(json.dumps(m, indent=2) + "\n")
-    table = pd.DataFrame(
+    b = m["bc"]
+    rows = [
+        ["mean t_f, planner [s]", m["cpc_tf_mean_s"], None],
+        ["mean t_f, WN&CNet [s]", m["net_tf_mean_s"], None],
+        ["t_f ratio net / planner (target <= 1.02)", m["tf_ratio"], b["tf_ratio"]],
+        ["mean heading error at wp1, planner [deg]", m["cpc_wp1_heading_err_deg_mean"], None],
         [
-            ["mean t_f, planner [s]", m["cpc_tf_mean_s"]],
-            ["mean t_f, WN&CNet [s]", m["net_tf_mean_s"]],
-            ["t_f ratio net / planner (target <= 1.02)", m["tf_ratio"]],
-            ["mean heading error at wp1, planner [deg]", m["cpc_wp1_heading_err_deg_mean"]],
-            [
-                "mean heading error at wp1, WN&CNet [deg] (target <= 10)",
-                m["wp1_heading_err_deg_mean"],
-            ],
-            [
-                "mean final heading error, WN&CNet [deg] (target <= 5)",
-                m["wp2_heading_err_deg_mean"],
-            ],
-            ["mean wp1 position error, WN&CNet [m]", m["net_wp1_err_mean_m"]],
-            ["success (target >= 0.98)", m["success_rate"]],
+            "mean heading error at wp1, WN&CNet [deg] (target <= 10)",
+            m["wp1_heading_err_deg_mean"],
+            b["wp1_heading_err_deg_mean"],
         ],
-        columns=["metric", "ours"],
-    )
+        [
+            "mean final heading error, WN&CNet [deg] (target <= 5)",
+            m["wp2_heading_err_deg_mean"],
+            b["wp2_heading_err_deg_mean"],
+        ],
+        ["mean wp1 position error, WN&CNet [m]", m["net_wp1_err_mean_m"], b["net_wp1_err_mean_m"]],
+        ["arrival", m["arrival_rate"], b["arrival_rate"]],
+        ["success (target >= 0.98)", m["success_rate"], b["success_rate"]],
+    ]
+    cols = ["metric", f"ours ({h.dagger_rounds} DAgger rounds)", "behaviour cloning only"]
+    table = pd.DataFrame(rows, columns=cols)
+    if not h.dagger_rounds:  # the same net twice
+        table = table.drop(columns=cols[2])
     table.to_csv(res_dir / "tables" / "heading.csv", index=False)
     (res_dir / "tables" / "heading.md").write_text(
         table.to_markdown(index=False, floatfmt=".3f") + "\n"
@@ -269,6 +281,56 @@ def run_heading(
     _figure(pr, ptraj, paper, veh).savefig(res_dir / "figures" / "heading.png", dpi=120)
     plt.close("all")
     return m
+
+
+def _fly_batch(
+    P: Params,
+    policy: NumpyPolicy,
+    starts: np.ndarray,
+    wp1: np.ndarray,
+    wp2: np.ndarray,
+    hd: np.ndarray,
+    cpc_tf: np.ndarray,
+) -> tuple[FlightMetrics, np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
+    """Fly the held-out heading tasks with ``policy`` (and the hold).
+
+    Returns the flight metrics, the heading errors at wp1 and at the end (deg), the
+    success flags, the rollout wall time and a summary dict (for the behaviour-cloned net).
+    """
+    h = P.heading
+    t0 = time.perf_counter()
+    fr, net, _ = fly_two_waypoint(
+        policy,
+        starts,
+        wp1,
+        wp2,
+        P.vehicle.to_vehicle(),
+        P.sim,
+        h.t_max_s,
+        settle_s=h.settle_s,
+        headings=hd,
+        hold=P.hold,
+        tracking=P.tracking,
+    )
+    rollout_s = time.perf_counter() - t0
+    e1, e2 = heading_errors(fr.t, fr.x, net, hd, h.settle_s)
+    ok = (
+        net.success(h.success_wp1_radius_m, P.hold.check_radius_m)
+        & (e1 <= h.success_wp1_heading_deg)
+        & (np.nan_to_num(e2, nan=np.inf) <= h.success_wp2_heading_deg)
+    )
+    arrived = np.isfinite(net.tf_s)
+    summary = {
+        "success_rate": float(ok.mean()),
+        "arrival_rate": float(arrived.mean()),
+        "net_wp1_err_mean_m": float(net.wp1_err_m.mean()),
+        "wp1_heading_err_deg_mean": float(e1.mean()),
+        "wp2_heading_err_deg_mean": float(np.nanmean(e2)) if arrived.any() else None,
+        "tf_ratio": float(net.tf_s[arrived].mean() / cpc_tf[arrived].mean())
+        if arrived.any()
+        else None,
+    }
+    return net, e1, e2, ok, rollout_s, summary
 
 
 def _figure(pr: sim.SimResult, traj: Trajectory, task: Task, veh: quad.Vehicle):
