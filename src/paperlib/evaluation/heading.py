@@ -163,8 +163,9 @@ def run_heading(
     cpc = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m) for i in ids]
     cpc_tf = np.array([m.tf_s[0] for m in cpc])
     cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
-    bc = _fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf)
-    net, e1, e2, ok, rollout_s = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)[:5]
+    flown = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)
+    net, e1, e2, ok, rollout_s = flown[:5]
+    bc = _fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf) if h.dagger_rounds else flown
     arrived = np.isfinite(net.tf_s)
     df = pd.DataFrame(
         {
