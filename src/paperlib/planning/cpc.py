@@ -162,10 +162,10 @@ class CPCPlanner:
         psi = task.headings if task.headings is not None else np.zeros(M)
         par = np.concatenate([task.initial_state, task.waypoints.ravel(), psi])
         ubg = np.concatenate([ubg[:-1], [t_max]])
+        lbg = lbg.copy()  # the built bounds are cached: relax a copy
         rows = slice(comp[0], comp[0] + comp[1])
         z, iters, solve_s, stages = z0, 0, 0.0, []
         for eps in self.relax:
-            lbg, ubg = lbg.copy(), ubg.copy()
             lbg[rows], ubg[rows] = -eps, eps
             z, stats = tr.solve(solver, x0=z, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
             iters, solve_s = iters + stats["iterations"], solve_s + stats["solve_s"]
