@@ -28,6 +28,7 @@ test: env
 bench: env
 	$(BIN)/python benchmarks/planner.py
 	$(BIN)/python benchmarks/tolerance.py -n 40
+	$(BIN)/python benchmarks/yaw_turn.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -118,15 +118,17 @@ hold:                           # terminal hover hold: the tracking controller t
   check_radius_m: 0.3           # (every stage reports it, with and without the hold), m
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
-  v_in_m_s: 2.5                 # 'same direction': enter the transition when the speed drops below this, m/s
-  v_out_m_s: 2.5                # 'same direction': leave it where the predicted speed exceeds this, m/s
-  a_in_m_s2: 6.0                # 'opposite direction': enter when |a| drops below this, m/s^2
-  a_out_m_s2: 6.0               # 'opposite direction': leave where the predicted |a| exceeds this, m/s^2
+  v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s
+  v_out_m_s: 3.5                # speed criterion: leave it where the predicted speed exceeds this, m/s
+  a_in_m_s2: 6.0                # acceleration criterion (paper: 'opposite direction'): enter when |a| drops below this, m/s^2
+  a_out_m_s2: 18.0              # acceleration criterion: leave where the predicted |a| exceeds this, m/s^2
+  opposite_by: speed            # criterion of 'opposite direction' turns: acceleration (paper) | speed (README: transition criteria)
   pass_radius_m: 0.5            # the pair's first waypoint counts as passed within this distance, m
   rollout_t_max_s: 1.5          # net rollout from hover at the next waypoint that predicts p_out, s
   min_leg_s: 0.1                # the net flies at least this long after a hand-back, s
   minco_max_iter: 40            # L-BFGS iteration cap of the online MINCO solve (bounds T_p)
   minco_rho: 5000.0             # time weight rho of the transition segments (minco.rho is for whole tracks), 1/s
+  minco_v_max_m_s: 12.0         # speed bound of the transition segments: they join net flights of up to ~10 m/s (minco.v_max_m_s is for whole tracks), m/s
 
 multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C, III-D)
   t_max_s: 20.0                 # time limit of a 7-waypoint flight, s

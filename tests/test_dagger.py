@@ -15,6 +15,7 @@ from paperlib.dataset.pairs import delay_steps, make_pairs
 from paperlib.evaluation.metrics import path_metrics
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy import network_input
 from paperlib.policy.network import NetConfig
 from paperlib.policy.train import TrainConfig, train
 from paperlib.sim import SimResult
@@ -45,12 +46,22 @@ def test_relabelled_optimal_state_gives_the_optimal_pairs(optimal: Trajectory) -
     assert np.linalg.norm(visit.x[quad.V]) > 1.0 and not visit.passed
     xi, yo, log = relabel_visits(P, [visit])
     h = round(P.dagger.horizon_s / DT)
-    assert xi.shape == (h, 13) and yo.shape == (h, 4) and log["n_pairs"].tolist() == [h]
+    assert xi.shape == (h, 12) and yo.shape == (h, 4) and log["n_pairs"].tolist() == [h]
     assert log["status"].tolist() == ["success"]
     ref = make_pairs(optimal, VEH, DT, P.dataset.delay_s, P.dataset.hover_tail_s)
     j = k0 + delay_steps(P.dataset.delay_s, DT) + np.arange(h)  # the same controller times
-    dp = np.abs(xi[:, :6] - ref.inputs[j, :6]).max()
-    dv = np.abs(xi[:, 6:9] - ref.inputs[j, 6:9]).max()
+
+    # Heading-frame vectors turn with the yaw, which drifts apart a little between the two
+    # plans (the yaw is free): compare what a turn about z keeps, lengths and heights.
+    def kept(a: np.ndarray) -> np.ndarray:  # (n, 6): |dp1|, dp1_z, |dp2|, dp2_z, |v|, v_z
+        cols = []
+        for k in (0, 3, 6):
+            cols += [np.linalg.norm(a[:, k : k + 3], axis=1), a[:, k + 2]]
+        return np.stack(cols, axis=1)
+
+    new, old = kept(xi), kept(ref.inputs[j])
+    dp = np.abs(new[:, :4] - old[:, :4]).max()
+    dv = np.abs(new[:, 4:] - old[:, 4:]).max()
     assert dp < 0.005 and dv < 0.05, (dp, dv)  # one step off: 0.05 m and 0.2 m/s
     np.testing.assert_allclose(xi[0, :9], ref.inputs[j[0], :9], atol=1e-6)  # the visit itself
     # Body-rate targets: the rate switches fall a node apart in two discretisations, so
@@ -64,7 +75,8 @@ def test_a_state_after_wp1_is_planned_to_the_hover_alone(optimal: Trajectory) ->
     xi, _, log = relabel_visits(P, [visit])
     remaining = optimal.t_final - visit.t_s
     assert log["t_final_s"].iloc[0] == pytest.approx(remaining, rel=0.03)
-    np.testing.assert_allclose(xi[0, :3], visit.wp1 - visit.x[:3], atol=1e-6)  # input: wp1
+    ref = network_input(visit.x, np.array(0.0), visit.wp1, visit.wp2)
+    np.testing.assert_allclose(xi[0, :3], ref[:3], atol=1e-6)  # input: wp1, not wp2
 
 
 def _straight_flight() -> tuple[SimResult, np.ndarray, np.ndarray]:
@@ -116,7 +128,7 @@ def test_plans_are_kept_and_reused_by_fingerprint(optimal: Trajectory, tmp_path)
 
 def test_fine_tuning_starts_from_the_given_net() -> None:
     rng = np.random.default_rng(0)
-    xi = rng.normal(size=(512, 13)).astype(np.float32)
+    xi = rng.normal(size=(512, 12)).astype(np.float32)
     yo = (xi[:, :4] * 2 + 1).astype(np.float32)
     net = NetConfig(hidden=(16,), activation="softplus")
     base = train(xi, yo, xi, yo, net, TrainConfig(epochs=3, batch_size=64), progress=False).model

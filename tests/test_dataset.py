@@ -278,7 +278,7 @@ def test_pairs_by_hand(P, reference):
     veh = P.vehicle.to_vehicle()
     dt, d = P.sim.control_period_s, P.dataset.delay_s
     pairs = make_pairs(traj, veh, dt, d, 0.3)
-    assert pairs.inputs.shape[1] == len(INPUT_NAMES) == 13
+    assert pairs.inputs.shape[1] == len(INPUT_NAMES) == 12
     assert pairs.targets.shape[1] == len(OUTPUT_NAMES) == 4
     assert len(pairs.t) == int(np.floor((traj.t_final + 0.3) / dt + 1e-9))
     j = 20  # t = 0.2 s: input at 0.17 s, target at 0.21 s, both inside the flight
@@ -291,7 +291,9 @@ def test_pairs_by_hand(P, reference):
     pitch = np.arcsin(2 * (w * y - z * x_))
     yaw = np.arctan2(2 * (w * z + x_ * y), 1 - 2 * (y**2 + z**2))
     wp1, wp2 = traj.task.waypoints
-    expect_in = np.concatenate([wp1 - p, wp2 - p, v, [roll, pitch, yaw], [us[0, 0]]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    Rt = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # world -> heading frame
+    expect_in = np.concatenate([Rt @ (wp1 - p), Rt @ (wp2 - p), Rt @ v, [roll, pitch], [us[0, 0]]])
     np.testing.assert_allclose(pairs.inputs[j], expect_in, atol=1e-12)
     np.testing.assert_allclose(pairs.targets[j], [*xs[1, 10:13], us[1, 0]], atol=1e-12)
     k = np.searchsorted(traj.t, (j + 1) * dt, side="right") - 1

@@ -257,7 +257,15 @@ def test_end_to_end_udp_flight(tiny_net, tmp_path) -> None:
 
 def test_noise_foreign_system_loss_and_odometry(tiny_net) -> None:
     cfg = SitlConfig(noise=True, loss_prob=0.05, odometry=True, seed=3)
-    out, sitl = fly(load_net(tiny_net), sitl_cfg=cfg, vehicle_system_id=1, max_time_s=6.0)
+    # A fence 5 m wider than the box: the tiny net's own overshoots stay inside, the
+    # foreign vehicle at (100, -100, -50) m NED does not.
+    out, sitl = fly(
+        load_net(tiny_net),
+        sitl_cfg=cfg,
+        vehicle_system_id=1,
+        max_time_s=6.0,
+        geofence_margin_m=5.0,
+    )
     _print("noise", out.summary)
     assert out.summary["messages_ignored"] > 20  # the foreign vehicle's messages
     assert out.summary["messages_received"].get("ODOMETRY", 0) > 100
@@ -472,10 +480,11 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
 
 @NEEDS_NET
 @pytest.mark.skip(
-    reason="issue 8's target (every waypoint within 0.3 m) waits for a better net: in "
-    "paperlib.sim the DAgger net + transition passes track7 with E_max 0.94 m "
-    "(multi_waypoint.json); over MAVLink it overshoots waypoint 1 through the geofence "
-    "(x = 2.95 m > 2.9 m) and the failsafe ends the flight"
+    reason="issue 8's target waits for the first track7 transition: in paperlib.sim the "
+    "net + transition passes all 7 waypoints within 0.3 m (E_max 0.21 m, "
+    "multi_waypoint.json) but enters the first transition at 7.2 m/s 0.5 m before "
+    "waypoint 2 and overshoots it to x = 3.7 m; over MAVLink the geofence (x <= 2.9 m) "
+    "ends the flight at x = 2.92 m"
 )
 def test_track7_with_the_trained_net() -> None:
     t7 = load_track("track7")

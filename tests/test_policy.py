@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from paperlib import config, quad
+from paperlib import config, quad, sim
 from paperlib.control.wncnet import WNCNetController
 from paperlib.dataset.pairs import make_pairs
 from paperlib.planning import Task
@@ -21,7 +21,7 @@ from paperlib.policy.export import (
     export_onnx,
     export_torchscript,
 )
-from paperlib.policy.network import NetConfig
+from paperlib.policy.network import NetConfig, WNCNet
 from paperlib.policy.train import TrainConfig, load_checkpoint, save_checkpoint, train
 
 P = config.load(Path(__file__).resolve().parents[1] / "params.yaml")
@@ -103,7 +103,80 @@ def test_controller_input_is_the_dataset_layout(pairs) -> None:
     ctrl = WNCNetController(policy, VEH, wp1, wp2)
     ctrl(0.0, np.concatenate([x, [2.5]])[None])
     np.testing.assert_allclose(seen[0][0], network_input(x, np.array(2.5), wp1, wp2))
-    assert seen[0][0][0] == pytest.approx(wp1[0] - 0.3) and seen[0][0][-1] == 2.5
+    # wp1 - p = (1.2, 1.0, 0.3) turned by -0.4 rad into the heading frame
+    c, s = np.cos(0.4), np.sin(0.4)
+    np.testing.assert_allclose(seen[0][0][:3], [1.2 * c + s, c - 1.2 * s, 0.3], atol=1e-12)
+    np.testing.assert_allclose(seen[0][0][6:9], [c + 2 * s, 2 * c - s, -0.5], atol=1e-12)
+    assert seen[0][0][9:11] == pytest.approx([0.0, 0.0], abs=1e-12) and seen[0][0][-1] == 2.5
+
+
+def _turn(psi: float) -> np.ndarray:
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _turned(x: np.ndarray, psi: float) -> np.ndarray:
+    """States (..., 13) with the world turned by ``psi`` about z (body rates unchanged)."""
+    R = _turn(psi)
+    out = np.array(x, dtype=float)
+    out[..., quad.P] = x[..., quad.P] @ R.T
+    out[..., quad.V] = x[..., quad.V] @ R.T
+    qz = np.array([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)])  # qz * q
+    w, a, b, c = np.moveaxis(x[..., quad.Q], -1, 0)
+    out[..., quad.Q] = np.stack(
+        [
+            qz[0] * w - qz[3] * c,
+            qz[0] * a - qz[3] * b,
+            qz[0] * b + qz[3] * a,
+            qz[0] * c + qz[3] * w,
+        ],
+        axis=-1,
+    )
+    return out
+
+
+@pytest.mark.parametrize("heading", [False, True])
+def test_the_input_does_not_change_when_the_world_turns_about_gravity(heading: bool) -> None:
+    rng = np.random.default_rng(3)
+    n = 200
+    x = np.zeros((n, quad.NX))
+    x[:, quad.P] = rng.uniform(-3, 3, (n, 3))
+    x[:, quad.V] = rng.normal(0, 4, (n, 3))
+    q = rng.normal(size=(n, 4))
+    x[:, quad.Q] = q / np.linalg.norm(q, axis=1, keepdims=True)  # any attitude, flips too
+    thrust, wp1, wp2 = (
+        rng.uniform(0.5, 4, n),
+        rng.uniform(-4, 4, (n, 3)),
+        rng.uniform(-4, 4, (n, 3)),
+    )
+    hd = rng.uniform(-np.pi, np.pi, (n, 2)) if heading else None
+    ref = network_input(x, thrust, wp1, wp2, hd)
+    for psi in (0.3, 2.0, np.pi, -2.9):
+        R = _turn(psi)
+        hd2 = None if hd is None else hd + psi
+        got = network_input(_turned(x, psi), thrust, wp1 @ R.T, wp2 @ R.T, hd2)
+        np.testing.assert_allclose(got, ref, atol=1e-9)
+    # ... while turning the vehicle alone changes it
+    assert np.abs(network_input(_turned(x, 0.3), thrust, wp1, wp2, hd) - ref).max() > 0.5
+
+
+def test_a_flight_from_another_yaw_is_the_turned_flight() -> None:
+    """Closed loop: any net flies the turned task from the turned hover along the turned path."""
+    torch.manual_seed(0)
+    net = NumpyPolicy(WNCNet(NetConfig(hidden=(16, 16))))
+
+    def policy(xi: np.ndarray) -> np.ndarray:  # a random net around hover thrust
+        return net(xi) * [1.0, 1.0, 1.0, 0.3] + [0.0, 0.0, 0.0, VEH.hover_thrust_N]
+
+    s, wp1, wp2 = np.array([0.2, -0.4, 1.0]), np.array([1.5, 0.8, 1.4]), np.array([2.5, -0.5, 1.0])
+    sp = P.sim.model_copy(update={"delay_s": 0.03})
+    res = sim.simulate(quad.hover_state(s), WNCNetController(policy, VEH, wp1, wp2), VEH, sp, 1.0)
+    psi = 1.1
+    R = _turn(psi)
+    ctrl = WNCNetController(policy, VEH, wp1 @ R.T, wp2 @ R.T)
+    turned = sim.simulate(quad.hover_state(s @ R.T, psi), ctrl, VEH, sp, 1.0)
+    assert np.abs(res.x[0, :, quad.W]).max() > 1.0  # the flight does manoeuvre
+    np.testing.assert_allclose(turned.x[0], _turned(res.x[0], psi), atol=1e-8)
 
 
 def test_nan_observation_gives_the_safe_command() -> None:
@@ -158,7 +231,7 @@ def test_heading_net_checkpoint_and_controller(tmp_path) -> None:
     np.testing.assert_allclose(
         OnnxPolicy(tmp_path / "h.onnx")(xi[:5]), NumpyPolicy(back)(xi[:5]), atol=1e-5
     )
-    with pytest.raises(ValueError, match="must have shape"):  # a 13-input set for a 14-input net
+    with pytest.raises(ValueError, match="must have shape"):  # a 12-input set for a 14-input net
         train(xi[:, :13], yo, xi[:, :13], yo, NetConfig(hidden=(8,), n_in=14), cfg, False)
     seen = []
 

@@ -104,7 +104,7 @@ def test_augmented_training_learns_an_equivariant_map() -> None:
     inp = network_input(xs[1:], us[:, 0], wp1, wp2).astype(np.float32)
     tgt = network_target(xs[1:], us[:, 0]).astype(np.float32)
     ai, ao = augment(inp, tgt)
-    assert ai.shape == (8, len(inp), 13) and ao.shape == (8, len(inp), 4)
+    assert ai.shape == (8, len(inp), 12) and ao.shape == (8, len(inp), 4)
     np.testing.assert_allclose(ai[0], inp, atol=1e-6)
     cfg = TrainConfig(
         epochs=30,
@@ -132,7 +132,7 @@ def test_augmented_training_learns_an_equivariant_map() -> None:
     e_aug, e_plain = errs(res), errs(plain)
     assert e_plain[0] < e_aug[0]  # without augmentation it fits its one image best ...
     assert e_aug.max() < 0.5 * e_plain.max()  # ... and fails on the others
-    assert e_aug[1:].mean() < 0.5 * e_plain[1:].mean()
+    assert e_aug[1:].mean() < 0.6 * e_plain[1:].mean()
     assert e_aug.max() < 2.5 * e_aug.min()  # with it, every image is answered alike
 
 

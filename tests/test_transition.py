@@ -12,6 +12,7 @@ from paperlib.control.transition import (
     StopAndGoController,
     TransitionController,
     Turn,
+    by_speed,
     classify_track,
     classify_turn,
     guess_durations,
@@ -93,9 +94,11 @@ def standin_policy(x: np.ndarray) -> np.ndarray:
 
     PD towards ``wp1`` (with a pass-through speed along the leg) until the plane through
     ``wp1`` normal to the leg is crossed, then PD to hover at ``wp2``; the desired
-    acceleration becomes thrust and body rates by aligning the body z axis.
+    acceleration becomes thrust and body rates by aligning the body z axis. Everything is
+    in the heading frame of the inputs (yaw 0 there); the yaw rate is left at zero.
     """
-    dp1, dp2, v, rpy = x[:, 0:3], x[:, 3:6], x[:, 6:9], x[:, 9:12]
+    dp1, dp2, v = x[:, 0:3], x[:, 3:6], x[:, 6:9]
+    rpy = np.concatenate([x[:, 9:11], np.zeros((len(x), 1))], axis=1)
     leg = dp2 - dp1
     before = (np.sum(dp1 * leg, axis=1) > 0) & (np.linalg.norm(dp1, axis=1) > 0.05)
     u = leg / np.maximum(np.linalg.norm(leg, axis=1, keepdims=True), 1e-9)
@@ -110,7 +113,6 @@ def standin_policy(x: np.ndarray) -> np.ndarray:
     e = np.einsum("bji,bj->bi", R, np.cross(zb, zd))
     out = np.zeros((len(x), 4))
     out[:, :2] = 12.0 * e[:, :2]
-    out[:, 2] = -2.0 * rpy[:, 2]
     out[:, 3] = VEH.mass_kg * np.sum(f * zb, axis=1)
     return out
 
@@ -217,8 +219,9 @@ def test_transition_enters_at_the_waypoint_when_the_criterion_never_comes(params
     """A net that reaches wp_{a+1} still braking hard (|a| > a_in) enters the transition
     there instead of trying to hover (which the net does not do reliably)."""
     wps = np.array([[1.5, 0, 1.0], [3.0, 0.0, 1.0], [1.5, 0.5, 1.0], [0.0, 0.0, 1.0]])
+    tp = params.transition.model_copy(update={"opposite_by": "acceleration"})
     ctrl = TransitionController(
-        standin_policy, VEH, wps, params.sim, params.transition, params.minco, params.tracking
+        standin_policy, VEH, wps, params.sim, tp, params.minco, params.tracking
     )
     assert ctrl.turns[1] is Turn.OPPOSITE
     ctrl._passed = True  # wp_0 passed
@@ -229,3 +232,29 @@ def test_transition_enters_at_the_waypoint_when_the_criterion_never_comes(params
     assert ctrl._entry_due(1.0, x[None], thrust)
     x[quad.P] = wps[1] + [-1.0, 0.0, 0.0]  # the same state 1 m before it: not yet
     assert not ctrl._entry_due(1.0, x[None], thrust)
+
+
+@pytest.mark.parametrize("by", ["acceleration", "speed"])
+def test_an_opposite_turn_enters_and_exits_by_the_chosen_criterion(params, by: str) -> None:
+    """'opposite direction' by |a| (the paper) or by speed (``transition.opposite_by``)."""
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.0, 1.0], [1.5, 0.5, 1.0], [0.0, 0.0, 1.0]])
+    # thresholds the stand-in reaches (up to 12 m/s^2, a pass speed of 2 m/s)
+    tp = params.transition.model_copy(
+        update={"opposite_by": by, "a_out_m_s2": 6.0, "v_out_m_s": 1.5}
+    )
+    ctrl = TransitionController(
+        standin_policy, VEH, wps, params.sim, tp, params.minco, params.tracking
+    )
+    assert ctrl.turns[1] is Turn.OPPOSITE and by_speed(Turn.SAME, tp)
+    ex = ctrl.exits[1]
+    if by == "speed":
+        assert np.linalg.norm(ex.v) > tp.v_out_m_s
+    else:
+        assert np.linalg.norm(ex.a) > tp.a_out_m_s2
+    ctrl._passed = True
+    x = quad.hover_state(wps[1] + [-1.0, 0.0, 0.0])  # 1 m before wp_1
+    x[quad.V] = [tp.v_in_m_s - 0.5, 0.0, 0.0]  # slower than v_in ...
+    x[quad.Q] = quad.euler_to_quat(np.array([0.0, -0.8, 0.0]))  # ... braking: |a| > a_in
+    thrust = 4.0
+    assert np.linalg.norm(model_acceleration(x, thrust, VEH)) > tp.a_in_m_s2
+    assert ctrl._entry_due(1.0, x[None], thrust) == (by == "speed")

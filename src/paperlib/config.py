@@ -228,15 +228,17 @@ class HoldParams(_Section):
 class TransitionParams(_Section):
     """MINCO transition phase between two WN&CNet flights (paper Sec. II-E, Fig. minco sketch)."""
 
-    v_in_m_s: PosFloat  #: 'same direction': enter when the speed drops below this, m/s
-    v_out_m_s: PosFloat  #: 'same direction': exit where the predicted speed exceeds this, m/s
-    a_in_m_s2: PosFloat  #: 'opposite': enter when |acceleration| drops below this, m/s^2
-    a_out_m_s2: PosFloat  #: 'opposite': exit where the predicted |acceleration| exceeds it, m/s^2
+    v_in_m_s: PosFloat  #: speed criterion: enter when the speed drops below this, m/s
+    v_out_m_s: PosFloat  #: speed criterion: exit where the predicted speed exceeds this, m/s
+    a_in_m_s2: PosFloat  #: acceleration criterion: enter when |a| drops below this, m/s^2
+    a_out_m_s2: PosFloat  #: acceleration criterion: exit where the predicted |a| exceeds it, m/s^2
+    opposite_by: Literal["acceleration", "speed"]  #: criterion of 'opposite' turns (README)
     pass_radius_m: PosFloat  #: the pair's first waypoint counts as passed within this distance, m
     rollout_t_max_s: PosFloat  #: length of the net rollout from hover that predicts p_out, s
     min_leg_s: PosFloat  #: the net flies at least this long after a hand-back before re-entering, s
     minco_max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS cap of the online MINCO (bounds T_p)
     minco_rho: PosFloat  #: time weight rho of the transition segments (minco.rho elsewhere), 1/s
+    minco_v_max_m_s: PosFloat  #: speed bound of the transition segments (not minco's), m/s
 
 
 class MultiWaypointParams(_Section):

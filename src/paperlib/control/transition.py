@@ -7,7 +7,8 @@ The WN&CNet only knows hover-to-hover flights through two waypoints. On a longer
   radius, so it decelerates towards every ``wp_{i+1}`` it is then told to pass;
 * the MINCO transition (paper Fig. minco sketch) classifies each triple of waypoints by
   :func:`classify_turn` to pick the velocity ('same direction') or the acceleration
-  ('opposite direction') as the entry/exit criterion of the transition phase;
+  ('opposite direction', or the velocity there too: ``transition.opposite_by``,
+  :func:`by_speed`) as the entry/exit criterion of the transition phase;
   :class:`TransitionController` flies it: net flights towards waypoint pairs joined by
   MINCO segments tracked by the flatness controller.
 """
@@ -45,6 +46,16 @@ def classify_turn(wp1: np.ndarray, wp2: np.ndarray, wp3: np.ndarray) -> Turn:
     """
     d = float(np.dot(np.asarray(wp2) - wp1, np.asarray(wp3) - wp2))
     return Turn.SAME if d > 0 else Turn.OPPOSITE
+
+
+def by_speed(turn: Turn, params: TransitionParams) -> bool:
+    """True where the transition through a ``turn`` enters and exits by speed, not |a|.
+
+    'Same direction' always goes by speed (paper Sec. II-E); 'opposite direction' by
+    ``params.opposite_by``: the paper's acceleration, or the speed (README: transition
+    criteria).
+    """
+    return turn is Turn.SAME or params.opposite_by == "speed"
 
 
 def classify_track(waypoints: np.ndarray) -> list[Turn]:
@@ -210,8 +221,8 @@ def predict_exit(
 ) -> ExitPoint:
     """Roll the net out from hover at ``hover_at`` towards ``(wp1, wp2)``; find ``p_out``.
 
-    ``p_out`` is the first control instant where the speed exceeds ``v_out`` (``turn`` SAME)
-    or the acceleration magnitude exceeds ``a_out`` (OPPOSITE), paper Sec. II-E. The
+    ``p_out`` is the first control instant where the speed exceeds ``v_out`` or the
+    acceleration magnitude exceeds ``a_out`` (:func:`by_speed` of ``turn``). The
     rollout is one vehicle in :func:`paperlib.sim.simulate` with ``sim_params`` (pass the
     flight's own, delay included, so the hand-back sees what the net saw in the rollout).
     """
@@ -221,17 +232,18 @@ def predict_exit(
     def crossed(t: float, x: np.ndarray) -> np.ndarray:
         return np.linalg.norm(x[:, quad.V], axis=1) > max(params.v_out_m_s, 0.0) * 1.5
 
+    speed = by_speed(turn, params)
     res = sim.simulate(
         quad.hover_state(hover_at, yaw),
         ctrl,
         vehicle,
         sim_params,
         params.rollout_t_max_s,
-        stop=crossed if turn is Turn.SAME else None,
+        stop=crossed if speed else None,
     )
     x, thrust = res.x[0], res.thrust[0]
     acc = model_acceleration(x, thrust, vehicle)
-    if turn is Turn.SAME:
+    if speed:
         hit = np.linalg.norm(x[:, quad.V], axis=1) > params.v_out_m_s
     else:
         hit = np.linalg.norm(acc, axis=1) > params.a_out_m_s2
@@ -307,7 +319,8 @@ class TransitionController:
     flights towards pairs ``(W_a, W_{a+1})``. After ``W_a`` has been passed, the net
     decelerates towards ``W_{a+1}``; once the speed drops below ``v_in`` ('same direction'
     through ``W_{a+1}``, :func:`classify_turn` of ``W_a, W_{a+1}, W_{a+2}``) or the
-    acceleration magnitude below ``a_in`` ('opposite direction'), a minimum-time MINCO
+    acceleration magnitude below ``a_in`` ('opposite direction', unless
+    ``transition.opposite_by`` is ``speed``: :func:`by_speed`), a minimum-time MINCO
     segment (:func:`paperlib.minco.optimize_time`) is planned from the current state
     through ``W_{a+1}`` to the exit state predicted by :func:`predict_exit` (the net's
     rollout from hover at ``W_{a+1}`` towards ``(W_{a+2}, W_{a+3})``, computed once at
@@ -358,7 +371,11 @@ class TransitionController:
         self.policy, self.veh, self.sp = policy, vehicle, sim_params
         self.tp, self.kp = transition, tracking
         self.mp = minco.model_copy(
-            update={"max_iter": transition.minco_max_iter, "rho": transition.minco_rho}
+            update={
+                "max_iter": transition.minco_max_iter,
+                "rho": transition.minco_rho,
+                "v_max_m_s": transition.minco_v_max_m_s,
+            }
         )
         self.period = sim_params.control_period_s
         # One BLAS thread for the process, set once: L-BFGS-B's tiny dense algebra runs
@@ -469,7 +486,7 @@ class TransitionController:
                 return False
         if np.linalg.norm(p - w2) <= self.tp.pass_radius_m:
             return True  # at wp_{a+1} without the criterion met: the net would hover there
-        if self.turns[a + 1] is Turn.SAME:
+        if by_speed(self.turns[a + 1], self.tp):
             return float(np.linalg.norm(v)) < self.tp.v_in_m_s
         acc = model_acceleration(xh[0], thrust, self.veh)
         return float(np.linalg.norm(acc)) < self.tp.a_in_m_s2

@@ -13,7 +13,7 @@ import numpy as np
 from paperlib import quad
 from paperlib.policy.layout import network_input
 
-Policy = Callable[[np.ndarray], np.ndarray]  #: (B, 13 or 14) inputs -> (B, 4) [omega, T]
+Policy = Callable[[np.ndarray], np.ndarray]  #: (B, 12 or 14) inputs -> (B, 4) [omega, T]
 
 
 class WNCNetController:

@@ -1,15 +1,24 @@
 """The one definition of the WN&CNet input/output layout (paper eqs. 6-7, Sec. II-D).
 
-Input (13): relative position of waypoint 1 and waypoint 2 to the vehicle
-``dp = wp - p`` (m, world), velocity ``v`` (m/s, world), attitude as ZYX roll, pitch,
-yaw (rad; yaw wrapped to [-pi, pi)) and collective thrust ``T`` (N), all observed at
-``t - d``. Output (4): commanded body rates ``omega`` (rad/s, body) and thrust ``T``
-(N) at ``t + dt``. The dataset, the training and the online controller all use these
-functions, so the layout cannot drift between them.
+Input (12): relative position of waypoint 1 and waypoint 2 to the vehicle
+``dp = wp - p`` (m), velocity ``v`` (m/s), roll and pitch (rad, ZYX) and collective
+thrust ``T`` (N), all observed at ``t - d``. Positions and velocity are expressed in the
+*heading frame*: the world frame turned about z by the vehicle's ZYX yaw. Output (4):
+commanded body rates ``omega`` (rad/s, body) and thrust ``T`` (N) at ``t + dt``. The
+dataset, the training and the online controller all use these functions, so the layout
+cannot drift between them.
 
-The heading variant (paper Sec. III-E, :data:`HEADING_INPUT_NAMES`, 14 inputs) replaces
-the yaw by the wrapped heading error ``psi_wj - psi`` to the desired heading at each of
-the two waypoints, as the relative positions replace the position.
+The paper feeds world-frame ``dp``, ``v`` and roll-pitch-yaw (13 inputs). The dynamics
+(paper eq. 2, drag equal in x and y) do not change when the world turns about gravity,
+so the optimal command depends on the yaw only through the heading frame: written in
+that frame the net is yaw-equivariant by construction. With the world-frame layout the
+training hovers all start at yaw 0, and a net trained on them passed wp1 within 0.3 m on
+94 % of held-out tasks from yaw 0 but on 20 % from yaw 30 deg (README: the heading
+frame); every flight after the first leg of a multi-waypoint track starts at another yaw.
+
+The heading variant (paper Sec. III-E, :data:`HEADING_INPUT_NAMES`, 14 inputs) adds the
+wrapped heading error ``psi_wj - psi`` to the desired heading at each of the two
+waypoints, which is invariant under the same turn.
 """
 
 from __future__ import annotations
@@ -18,19 +27,19 @@ import numpy as np
 
 from paperlib import quad
 
+#: ``_hx``, ``_hy``: components along the heading frame's x and y axes.
 INPUT_NAMES: tuple[str, ...] = (
-    "dp_wp1_x",
-    "dp_wp1_y",
+    "dp_wp1_hx",
+    "dp_wp1_hy",
     "dp_wp1_z",
-    "dp_wp2_x",
-    "dp_wp2_y",
+    "dp_wp2_hx",
+    "dp_wp2_hy",
     "dp_wp2_z",
-    "v_x",
-    "v_y",
+    "v_hx",
+    "v_hy",
     "v_z",
     "roll",
     "pitch",
-    "yaw",
     "T",
 )
 HEADING_INPUT_NAMES: tuple[str, ...] = (*INPUT_NAMES[:11], "dpsi_wp1", "dpsi_wp2", "T")
@@ -59,7 +68,7 @@ def network_input(
     wp2: np.ndarray,
     headings: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Network input (..., 13), or (..., 14) with ``headings``, from observed states.
+    """Network input (..., 12), or (..., 14) with ``headings``, from observed states.
 
     Parameters
     ----------
@@ -71,9 +80,10 @@ def network_input(
 
     Returns
     -------
-    (..., 13) ``[wp1 - p, wp2 - p, v, roll, pitch, yaw, T]`` in the order of
-    :data:`INPUT_NAMES`, or with headings (..., 14) ``[wp1 - p, wp2 - p, v, roll, pitch,
-    wrap(psi_1 - yaw), wrap(psi_2 - yaw), T]`` (:data:`HEADING_INPUT_NAMES`); float64.
+    (..., 12) ``[Rz(psi)^T (wp1 - p), Rz(psi)^T (wp2 - p), Rz(psi)^T v, roll, pitch, T]``
+    in the order of :data:`INPUT_NAMES` (``psi`` the ZYX yaw), or with headings
+    (..., 14) ``[..., roll, pitch, wrap(psi_1 - psi), wrap(psi_2 - psi), T]``
+    (:data:`HEADING_INPUT_NAMES`); float64.
     """
     x = quad.check_state(x, "x")
     thrust = np.asarray(thrust, dtype=float)
@@ -83,15 +93,22 @@ def network_input(
         )
     p = x[..., quad.P]
     rpy = quad.quat_to_euler(x[..., quad.Q])
-    rpy[..., 2] = quad.wrap_angle(rpy[..., 2])
     wp1 = np.broadcast_to(np.asarray(wp1, dtype=float), p.shape)
     wp2 = np.broadcast_to(np.asarray(wp2, dtype=float), p.shape)
-    if headings is None:
-        att = rpy
-    else:
+    c, s = np.cos(rpy[..., 2:3]), np.sin(rpy[..., 2:3])
+
+    def heading_frame(u: np.ndarray) -> np.ndarray:  # Rz(psi)^T u
+        return np.concatenate(
+            [c * u[..., :1] + s * u[..., 1:2], c * u[..., 1:2] - s * u[..., :1], u[..., 2:]],
+            axis=-1,
+        )
+
+    att = rpy[..., :2]
+    if headings is not None:
         hd = np.broadcast_to(np.asarray(headings, dtype=float), (*p.shape[:-1], 2))
-        att = np.concatenate([rpy[..., :2], quad.wrap_angle(hd - rpy[..., 2:3])], axis=-1)
-    return np.concatenate([wp1 - p, wp2 - p, x[..., quad.V], att, thrust[..., None]], axis=-1)
+        att = np.concatenate([att, quad.wrap_angle(hd - rpy[..., 2:3])], axis=-1)
+    rel = [heading_frame(u) for u in (wp1 - p, wp2 - p, x[..., quad.V])]
+    return np.concatenate([*rel, att, thrust[..., None]], axis=-1)
 
 
 def network_target(x: np.ndarray, thrust: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ class NetConfig:
 
     hidden: tuple[int, ...] = (128, 128, 128)
     activation: str = "softplus"
-    n_in: int = N_IN  #: 13, or 14 for the heading layout (paperlib.policy.layout)
+    n_in: int = N_IN  #: 12, or 14 for the heading layout (paperlib.policy.layout)
 
     def __post_init__(self) -> None:
         if self.activation not in ACTIVATIONS:

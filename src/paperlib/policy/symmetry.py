@@ -20,7 +20,13 @@ from __future__ import annotations
 import numpy as np
 
 from paperlib import quad
-from paperlib.policy.layout import HEADING_INPUT_NAMES, INPUT_NAMES, OUTPUT_NAMES, input_names
+from paperlib.policy.layout import (
+    HEADING_INPUT_NAMES,
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    input_names,
+    network_input,
+)
 
 
 def _group() -> np.ndarray:
@@ -77,7 +83,7 @@ def transform_state(x: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 
 def group_for(n_in: int) -> np.ndarray:
-    """The elements that apply to a layout of ``n_in`` inputs (13: all 8; 14: four).
+    """The elements that apply to a layout of ``n_in`` inputs (12: all 8; 14: four).
 
     The heading layout carries heading errors to desired ZYX headings. Only the mirrors
     of x, of y and the half turn (the diagonal elements) map ZYX yaw exactly
@@ -94,31 +100,33 @@ def group_for(n_in: int) -> np.ndarray:
 def transform_pairs(
     inputs: np.ndarray, targets: np.ndarray, M: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Image of network pairs under ``M``: inputs (n, 13 or 14), targets (n, 4)."""
-    names = input_names(inputs.shape[1] == len(HEADING_INPUT_NAMES))
+    """Image of network pairs under ``M``: inputs (n, 12 or 14), targets (n, 4).
+
+    The inputs are those of a vehicle at the origin with yaw 0 (they are written in its
+    heading frame); that vehicle's state is transformed by :func:`transform_state` and
+    written back by :func:`paperlib.policy.layout.network_input`.
+    """
+    heading = inputs.shape[1] == len(HEADING_INPUT_NAMES)
+    names = input_names(heading)
     if not any(np.array_equal(M, G) for G in group_for(len(names))):
         raise ValueError(f"{M.tolist()} is not a symmetry of the {len(names)}-input layout")
-    i = {n: k for k, n in enumerate(names)}
-    o = {n: k for k, n in enumerate(OUTPUT_NAMES)}
-    xi = np.array(inputs, dtype=np.float64)
-    yo = np.array(targets, dtype=np.float64)
-    for stem in ("dp_wp1_", "dp_wp2_", "v_"):
-        cols = [i[stem + a] for a in "xyz"]
-        xi[:, cols] = xi[:, cols] @ M.T
-    att = [i["roll"], i["pitch"]]
+    xi = np.asarray(inputs, dtype=np.float64)
+
+    def col(*cols: str) -> np.ndarray:
+        return xi[:, [names.index(c) for c in cols]]
+
+    x = np.zeros((len(xi), quad.NX))
+    x[:, quad.V] = col("v_hx", "v_hy", "v_z")
     rpy = np.zeros((len(xi), 3))
-    rpy[:, :2] = xi[:, att]
-    if "yaw" in i:
-        att.append(i["yaw"])
-        rpy[:, 2] = xi[:, i["yaw"]]
-    else:  # diagonal M: roll and pitch change sign independently of the yaw
-        for c in ("dpsi_wp1", "dpsi_wp2"):
-            xi[:, i[c]] *= np.linalg.det(M)
-    R = quad.quat_to_rotmat(quad.euler_to_quat(rpy))
-    xi[:, att] = rotmat_to_euler(M @ R @ M.T)[:, : len(att)]
-    w = [o["omega_x"], o["omega_y"], o["omega_z"]]
+    rpy[:, :2] = col("roll", "pitch")
+    x[:, quad.Q] = quad.euler_to_quat(rpy)
+    hd = np.linalg.det(M) * col("dpsi_wp1", "dpsi_wp2") if heading else None  # mirrors flip
+    wp1, wp2 = (col(f"dp_wp{j}_hx", f"dp_wp{j}_hy", f"dp_wp{j}_z") @ M.T for j in (1, 2))
+    out = network_input(transform_state(x, M), col("T")[:, 0], wp1, wp2, hd)
+    yo = np.array(targets, dtype=np.float64)
+    w = [OUTPUT_NAMES.index(n) for n in ("omega_x", "omega_y", "omega_z")]
     yo[:, w] = np.linalg.det(M) * yo[:, w] @ M.T
-    return xi.astype(inputs.dtype), yo.astype(targets.dtype)
+    return out.astype(inputs.dtype), yo.astype(targets.dtype)
 
 
 def augment(inputs: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -65,7 +65,7 @@ def train(
 ) -> TrainResult:
     """Fit a :class:`WNCNet` on pairs (n, n_in) -> (n, 4); normalisation from the training set.
 
-    ``n_in`` is ``net.n_in`` (13, or 14 for the heading layout). ``init``: start from this
+    ``n_in`` is ``net.n_in`` (12, or 14 for the heading layout). ``init``: start from this
     model's weights and keep its normalisation (fine-tuning, e.g. a DAgger round); it is
     not modified.
     """
