@@ -33,6 +33,12 @@ def turn(psi: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the repository when inside it (no machine paths in results)."""
+    path = path.resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models"), help="model directory")
@@ -75,7 +81,7 @@ def main() -> None:
         )  # fmt: skip
         print(rows[-1])
     out = {
-        "model": str(a.model),
+        "model": _shown(Path(a.model)),
         "n_tasks": len(ids),
         "wp1_radius_m": radius,
         "delay_s": sp.delay_s,

@@ -11,6 +11,7 @@ import torch
 from paperlib import config, quad, sim
 from paperlib.control.wncnet import WNCNetController
 from paperlib.dataset.pairs import make_pairs
+from paperlib.deploy.frames import quat_mul
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy import HEADING_INPUT_NAMES, INPUT_NAMES, network_input
@@ -121,17 +122,8 @@ def _turned(x: np.ndarray, psi: float) -> np.ndarray:
     out = np.array(x, dtype=float)
     out[..., quad.P] = x[..., quad.P] @ R.T
     out[..., quad.V] = x[..., quad.V] @ R.T
-    qz = np.array([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)])  # qz * q
-    w, a, b, c = np.moveaxis(x[..., quad.Q], -1, 0)
-    out[..., quad.Q] = np.stack(
-        [
-            qz[0] * w - qz[3] * c,
-            qz[0] * a - qz[3] * b,
-            qz[0] * b + qz[3] * a,
-            qz[0] * c + qz[3] * w,
-        ],
-        axis=-1,
-    )
+    qz = np.array([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)])
+    out[..., quad.Q] = quat_mul(qz, x[..., quad.Q])
     return out
 
 
