@@ -126,7 +126,7 @@ transition:                     # MINCO transition between WN&CNet flights (pape
   pass_radius_m: 0.5            # the pair's first waypoint counts as passed within this distance, m
   rollout_t_max_s: 1.5          # net rollout from hover at the next waypoint that predicts p_out, s
   min_leg_s: 0.1                # the net flies at least this long after a hand-back, s
-  minco_max_iter: 40            # L-BFGS iteration cap of the online MINCO solve (bounds T_p)
+  minco_max_iter: 100           # L-BFGS iteration cap of the online MINCO solve (bounds T_p; track7 converges within 50)
   minco_rho: 5000.0             # time weight rho of the transition segments (minco.rho is for whole tracks), 1/s
   minco_v_max_m_s: 12.0         # speed bound of the transition segments: they join net flights of up to ~10 m/s (minco.v_max_m_s is for whole tracks), m/s
 

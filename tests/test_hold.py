@@ -150,3 +150,28 @@ def test_crossing_the_goal_on_the_way_to_wp1_is_not_the_arrival() -> None:
     assert fm.wp1_t_s[0] == pytest.approx(1.5, abs=1e-6)
     assert fm.tf_s[0] == pytest.approx(1.5 + 1.8 / 2.0, abs=1e-6)  # not 0.4 s, the fly-by
     assert fm.vmax_m_s[0] == pytest.approx(2.0)
+
+
+def test_hold_turns_to_a_goal_heading_within_the_yaw_rate_bound() -> None:
+    # Two vehicles fly through the goal at yaw 0; the hold turns them to +100 and -60 deg.
+    goal_psi = np.deg2rad([100.0, -60.0])
+    x0 = np.stack([quad.hover_state(np.array([1.5, 0.0, 1.0]))] * 2)
+    keep = TerminalHold(
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), P.hold, P.tracking, 0.01
+    )
+    turn = TerminalHold(
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), P.hold, P.tracking, 0.01, goal_psi
+    )
+    kept, res = (sim.simulate(x0, c, VEH, SP, 4.0) for c in (keep, turn))
+    yaw = quad.quat_yaw(res.x[:, -1, quad.Q])
+    np.testing.assert_allclose(yaw, goal_psi, atol=np.deg2rad(1.0))
+    assert np.abs(quad.quat_yaw(kept.x[:, -1, quad.Q])).max() < np.deg2rad(1.0)  # kept: 0
+    d = np.linalg.norm(res.x[:, -1, :3] - GOAL, axis=1)
+    assert d.max() < 0.02  # the turn does not cost the position hold
+    k = int(np.searchsorted(res.t, turn.t_hold[0]))
+    rate = np.abs(res.x[:, k:, quad.W][..., 2]).max()
+    assert 0.3 * VEH.omega_max_rad_s[2] < rate <= 0.75 * VEH.omega_max_rad_s[2]
+    with pytest.raises(ValueError, match="headings for a batch"):
+        TerminalHold(overshooter(), VEH, GOAL, GOAL, P.hold, P.tracking, 0.01, np.zeros(3))(
+            0.0, np.concatenate([x0, [[1.9], [1.9]]], axis=1)
+        )

@@ -79,6 +79,21 @@ def test_stop_and_go_switches_after_passing_each_waypoint() -> None:
     assert ctrl.switch_times == [[0.1, 0.2], [0.3]]
 
 
+def test_stop_and_go_passes_a_near_miss_and_leaves_a_stall() -> None:
+    wps = np.array([[1.0, 0, 1], [2.0, 0, 1], [3.0, 0, 1], [4.0, 0, 1]])
+    ctrl = StopAndGoController(hover_policy, VEH, wps, switch_radius_m=0.2, pass_radius_m=0.5)
+    obs = obs_at([0.9, 0.4, 1], [1.1, 0.4, 1], [1.0, 0.6, 1], [1.9, 0.3, 1])
+    obs[:, quad.V] = [6.0, 0.0, 0.0]  # flying on along the leg, 0.4-0.6 m off wp_0
+    obs[3, quad.V] = [0.2, 0.0, 0.0]  # ... but vehicle 3 is slowing down at wp_1
+    ctrl(0.0, obs)
+    # 0.41 m off, not yet past wp_0 | 0.41 m off and past it | 0.6 m off | stalled at wp_1
+    np.testing.assert_array_equal(ctrl.index, [0, 1, 0, 1])
+    obs[3, quad.V] = [1.0, 0.0, 0.0]  # at wp_1 (now its wp_i) within 0.2 m: passed again
+    obs[3, quad.P] = [2.1, 0.1, 1.0]
+    ctrl(0.01, obs)
+    np.testing.assert_array_equal(ctrl.index, [0, 1, 0, 2])
+
+
 def test_stop_and_go_rejects_a_single_waypoint() -> None:
     with pytest.raises(ValueError, match="K >= 2"):
         StopAndGoController(hover_policy, VEH, np.zeros((1, 3)))

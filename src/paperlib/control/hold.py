@@ -11,8 +11,10 @@ the waypoint before it (within ``pass_radius_m``; or, that waypoint missed, slow
 ``speed_m_s``), hands the vehicle for good to
 :class:`~paperlib.control.tracking.TrackingController`. It tracks the minimum-jerk stop
 (:func:`stop_polynomial`, the shortest on a grid within the thrust limit) from the
-hand-over state to rest at the goal, at the heading it had at the hand-over (so a
-heading error at the arrival is kept, not fixed).
+hand-over state to rest at the goal. The heading stays the one it had at the hand-over,
+or, given a goal ``heading`` (a task with a desired final heading, paper Sec. III-E),
+turns to it along a quintic smoothstep no faster than half the vehicle's yaw-rate bound
+(:func:`heading_duration`).
 """
 
 from __future__ import annotations
@@ -82,8 +84,18 @@ def stop_duration(
     return best
 
 
+def heading_duration(turn: np.ndarray, veh: quad.Vehicle, rate_share: float = 0.5) -> np.ndarray:
+    """Duration (B,) s of a quintic smoothstep through the heading change ``turn`` (B,) rad
+    whose peak yaw rate (15/8 |turn| / T) is ``rate_share`` of the vehicle's yaw-rate bound."""
+    return 1.875 * np.abs(turn) / (rate_share * veh.omega_max_rad_s[2])
+
+
 class StopReference:
-    """Per-vehicle rest at ``goal`` (B, 3), entered along a stop polynomial once started."""
+    """Per-vehicle rest at ``goal`` (B, 3), entered along a stop polynomial once started.
+
+    The heading goes from ``psi0`` by ``dpsi`` (rad) along a quintic smoothstep of
+    ``T_psi`` s from the start (``dpsi`` 0: the heading is held).
+    """
 
     def __init__(self, goal: np.ndarray) -> None:
         B = len(goal)
@@ -92,19 +104,36 @@ class StopReference:
         self.c[:, 0] = goal
         self.t0 = np.zeros(B)
         self.T = np.ones(B)
-        self.psi = np.zeros(B)
+        self.psi0 = np.zeros(B)
+        self.dpsi = np.zeros(B)
+        self.T_psi = np.ones(B)
 
-    def start(self, mask: np.ndarray, t: float, head: np.ndarray, veh: quad.Vehicle) -> None:
-        """Vehicles ``mask`` stop from ``head`` (n, 3, 3) at time ``t`` (s)."""
+    def start(
+        self,
+        mask: np.ndarray,
+        t: float,
+        head: np.ndarray,
+        veh: quad.Vehicle,
+        psi: np.ndarray,
+        psi_goal: np.ndarray | None = None,
+    ) -> None:
+        """Vehicles ``mask`` stop from ``head`` (n, 3, 3) at time ``t`` (s), heading ``psi``
+        (n,) rad now, turning to ``psi_goal`` (n,) rad if given."""
         T = stop_duration(head, self.goal[mask], veh)
         self.c[mask] = stop_polynomial(head, self.goal[mask], T)
-        self.t0[mask], self.T[mask] = t, T
+        self.t0[mask], self.T[mask], self.psi0[mask] = t, T, psi
+        turn = np.zeros(len(T)) if psi_goal is None else quad.wrap_angle(psi_goal - psi)
+        self.dpsi[mask] = turn
+        self.T_psi[mask] = np.maximum(heading_duration(turn, veh), 1e-3)
 
     def sample(self, t: float) -> RefSample:
         tau = np.clip(t - self.t0, 0.0, self.T)
         p, v, a, j = _derivatives(self.c, tau)
         j[tau >= self.T] = 0.0  # at rest after the stop (a quintic's end jerk is not zero)
-        return RefSample(p, v, a, j, self.psi, np.zeros_like(self.psi))
+        s = np.clip((t - self.t0) / self.T_psi, 0.0, 1.0)
+        psi = self.psi0 + self.dpsi * s**3 * (10 - 15 * s + 6 * s**2)
+        psi_dot = self.dpsi * 30 * s**2 * (1 - s) ** 2 / self.T_psi
+        return RefSample(p, v, a, j, psi, psi_dot)
 
 
 class TerminalHold:
@@ -119,6 +148,8 @@ class TerminalHold:
     hold : hand-over radius and speed (:class:`paperlib.config.HoldParams`).
     tracking : gains and delay prediction of the hold controller.
     control_period_s : controller period, s.
+    heading : (), or (B,) heading to turn to in the hold, rad (None: keep the heading
+        of the hand-over).
 
     Attributes
     ----------
@@ -136,8 +167,14 @@ class TerminalHold:
         hold: HoldParams,
         tracking: TrackingParams,
         control_period_s: float,
+        heading: np.ndarray | float | None = None,
     ) -> None:
         self.inner, self.veh, self.hp = inner, vehicle, hold
+        self.heading = None if heading is None else np.atleast_1d(np.asarray(heading, float))
+        if self.heading is not None and (
+            self.heading.ndim != 1 or not np.all(np.isfinite(self.heading))
+        ):
+            raise ValueError(f"heading must be finite with shape () or (B,), got {heading}")
         self.goal = np.atleast_2d(np.asarray(goal, dtype=float))
         if self.goal.shape[1:] != (3,) or not np.all(np.isfinite(self.goal)):
             raise ValueError(f"goal must be finite with shape (3,) or (B, 3), got {self.goal}")
@@ -172,6 +209,8 @@ class TerminalHold:
     def _setup(self, n: int) -> None:
         if len(self.goal) not in (1, n):
             raise ValueError(f"{len(self.goal)} goals for a batch of {n} vehicles")
+        if self.heading is not None and len(self.heading) not in (1, n):
+            raise ValueError(f"{len(self.heading)} headings for a batch of {n} vehicles")
         self.ref = self.tracker.ref = StopReference(np.broadcast_to(self.goal, (n, 3)).copy())
         self.held = np.zeros(n, dtype=bool)
         self.passed = np.zeros(n, dtype=bool)
@@ -199,8 +238,11 @@ class TerminalHold:
             u = np.zeros((len(xn), quad.NU))
             u[:, 0] = obs[new, quad.NX] if self._thrust is None else self._thrust[new]
             acc = quad.f_numpy(xn, u, self.veh)[:, quad.V]
-            self.ref.start(new, t, np.stack([xn[:, quad.P], xn[:, quad.V], acc], axis=1), self.veh)
-            self.ref.psi[new] = quad.quat_yaw(xn[:, quad.Q])
+            goal_psi = None
+            if self.heading is not None:
+                goal_psi = np.broadcast_to(self.heading, (len(obs),))[new]
+            head = np.stack([xn[:, quad.P], xn[:, quad.V], acc], axis=1)
+            self.ref.start(new, t, head, self.veh, quad.quat_yaw(xn[:, quad.Q]), goal_psi)
         if np.all(self.held):
             cmd = np.zeros((len(obs), 4))
             self.flags = np.zeros(len(obs), dtype=bool)

@@ -3,8 +3,9 @@
 The WN&CNet only knows hover-to-hover flights through two waypoints. On a longer track
 
 * :class:`StopAndGoController` (the baseline) flies the net towards ``(wp_i, wp_{i+1})``
-  and switches to ``(wp_{i+1}, wp_{i+2})`` once it has passed ``wp_i`` within the switch
-  radius, so it decelerates towards every ``wp_{i+1}`` it is then told to pass;
+  and switches to ``(wp_{i+1}, wp_{i+2})`` once it has passed ``wp_i`` (within the switch
+  radius, or past it within the pass radius; a missed one once it slows at ``wp_{i+1}``),
+  so it decelerates towards every ``wp_{i+1}`` it is then told to pass;
 * the MINCO transition (paper Fig. minco sketch) classifies each triple of waypoints by
   :func:`classify_turn` to pick the velocity ('same direction') or the acceleration
   ('opposite direction', or the velocity there too: ``transition.opposite_by``,
@@ -74,6 +75,11 @@ class StopAndGoController:
     waypoints : (K, 3) waypoints to pass in order, the last one to stop at, m, world.
     switch_radius_m : ``wp_i`` counts as passed when the observed position comes within
         this distance of it (default the pass tolerance of the dataset, 0.2 m).
+    pass_radius_m : ... or within this distance of it and past the plane through it
+        normal to ``wp_{i+1} - wp_i`` (the pass test of :class:`TransitionController`);
+        a ``wp_i`` missed by more counts as passed once the vehicle is this close to
+        ``wp_{i+1}`` and slower than 0.5 m/s (it would hover there for good). Default:
+        ``switch_radius_m``.
 
     Attributes
     ----------
@@ -87,11 +93,13 @@ class StopAndGoController:
         vehicle: quad.Vehicle,
         waypoints: np.ndarray,
         switch_radius_m: float = 0.2,
+        pass_radius_m: float | None = None,
     ) -> None:
         self.wps = np.asarray(waypoints, dtype=float)
         if self.wps.ndim != 2 or self.wps.shape[1] != 3 or len(self.wps) < 2:
             raise ValueError(f"waypoints must have shape (K >= 2, 3), got {self.wps.shape}")
         self.radius = switch_radius_m
+        self.pass_radius = switch_radius_m if pass_radius_m is None else pass_radius_m
         self.net = WNCNetController(policy, vehicle, self.wps[0], self.wps[1])
         self.index = np.zeros(0, dtype=int)
         self.switch_times: list[list[float]] = []
@@ -104,11 +112,16 @@ class StopAndGoController:
         if len(self.index) != len(obs):
             self.index = np.zeros(len(obs), dtype=int)
             self.switch_times = [[] for _ in range(len(obs))]
-        p = obs[:, quad.P]
+        p, v = obs[:, quad.P], obs[:, quad.V]
         last = len(self.wps) - 2  # the final pair stays: its second waypoint is the stop
-        passed = (np.linalg.norm(p - self.wps[self.index], axis=1) <= self.radius) & (
-            self.index < last
+        w1, w2 = self._targets()
+        d1 = np.linalg.norm(p - w1, axis=1)
+        beyond = np.sum((p - w1) * (w2 - w1), axis=1) >= 0.0
+        stalled = (np.linalg.norm(p - w2, axis=1) <= self.pass_radius) & (
+            np.linalg.norm(v, axis=1) < 0.5
         )
+        passed = (d1 <= self.radius) | (d1 <= self.pass_radius) & beyond | stalled
+        passed &= self.index < last
         for b in np.nonzero(passed)[0]:
             self.index[b] += 1
             self.switch_times[b].append(t)

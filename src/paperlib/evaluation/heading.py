@@ -166,6 +166,7 @@ def run_heading(
     flown = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)
     net, e1, e2, ok, rollout_s = flown[:5]
     bc = _fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf) if h.dagger_rounds else flown
+    alone = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf, hold=False)[5]
     arrived = np.isfinite(net.tf_s)
     df = pd.DataFrame(
         {
@@ -238,6 +239,7 @@ def run_heading(
         "rollout_wall_s": rollout_s,
         "dagger_rounds": h.dagger_rounds,
         "bc": bc[5],
+        "net_alone": alone,  # the same net without the terminal hold
         "paper_flight": {
             k: float(v) if np.isfinite(v) else None  # None: never arrived
             for k, v in {
@@ -251,27 +253,27 @@ def run_heading(
         },
     }
     (res_dir / "metrics" / "heading.json").write_text(json.dumps(m, indent=2) + "\n")
-    b = m["bc"]
+    b, a = m["bc"], m["net_alone"]
     rows = [
-        ["mean t_f, planner [s]", m["cpc_tf_mean_s"], None],
-        ["mean t_f, WN&CNet [s]", m["net_tf_mean_s"], None],
-        ["t_f ratio net / planner (target <= 1.02)", m["tf_ratio"], b["tf_ratio"]],
-        ["mean heading error at wp1, planner [deg]", m["cpc_wp1_heading_err_deg_mean"], None],
-        [
-            "mean heading error at wp1, WN&CNet [deg] (target <= 10)",
-            m["wp1_heading_err_deg_mean"],
-            b["wp1_heading_err_deg_mean"],
-        ],
-        [
-            "mean final heading error, WN&CNet [deg] (target <= 5)",
-            m["wp2_heading_err_deg_mean"],
-            b["wp2_heading_err_deg_mean"],
-        ],
-        ["mean wp1 position error, WN&CNet [m]", m["net_wp1_err_mean_m"], b["net_wp1_err_mean_m"]],
-        ["arrival", m["arrival_rate"], b["arrival_rate"]],
-        ["success (target >= 0.98)", m["success_rate"], b["success_rate"]],
+        ["mean t_f, planner [s]", m["cpc_tf_mean_s"], None, None],
+        ["mean t_f, WN&CNet [s]", m["net_tf_mean_s"], None, None],
+        ["t_f ratio net / planner (target <= 1.02)", m["tf_ratio"], b["tf_ratio"], a["tf_ratio"]],
+        ["mean heading error at wp1, planner [deg]", m["cpc_wp1_heading_err_deg_mean"], None, None],
     ]
-    cols = ["metric", f"ours ({h.dagger_rounds} DAgger rounds)", "behaviour cloning only"]
+    for label, key in (
+        ("mean heading error at wp1, WN&CNet [deg] (target <= 10)", "wp1_heading_err_deg_mean"),
+        ("mean final heading error, WN&CNet [deg] (target <= 5)", "wp2_heading_err_deg_mean"),
+        ("mean wp1 position error, WN&CNet [m]", "net_wp1_err_mean_m"),
+        ("arrival", "arrival_rate"),
+        ("success (target >= 0.98)", "success_rate"),
+    ):
+        rows.append([label, m[key], b[key], a[key]])
+    cols = [
+        "metric",
+        f"ours ({h.dagger_rounds} DAgger rounds, hold)",
+        "behaviour cloning only",
+        "net alone (no hold)",
+    ]
     table = pd.DataFrame(rows, columns=cols)
     if not h.dagger_rounds:  # the same net twice
         table = table.drop(columns=cols[2])
@@ -292,8 +294,10 @@ def _fly_batch(
     wp2: np.ndarray,
     hd: np.ndarray,
     cpc_tf: np.ndarray,
+    hold: bool = True,
 ) -> tuple[FlightMetrics, np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
-    """Fly the held-out heading tasks with ``policy`` (and the hold).
+    """Fly the held-out heading tasks with ``policy`` (and the hold, if ``hold`` and
+    ``hold.enabled``: it turns to the final desired heading).
 
     Returns the flight metrics, the heading errors at wp1 and at the end (deg), the
     success flags, the rollout wall time and a summary dict (for the behaviour-cloned net).
@@ -310,7 +314,7 @@ def _fly_batch(
         h.t_max_s,
         settle_s=h.settle_s,
         headings=hd,
-        hold=P.hold,
+        hold=P.hold.model_copy(update={"enabled": P.hold.enabled and hold}),
         tracking=P.tracking,
     )
     rollout_s = time.perf_counter() - t0

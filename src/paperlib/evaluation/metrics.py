@@ -116,7 +116,8 @@ def fly_two_waypoint(
     after every vehicle has arrived at its ``wp2``, or at ``t_max``; the hover error is
     measured over those ``settle_s``. ``headings`` (B, 2) or (2,), rad, are the desired
     headings for a net of the heading layout. With ``hold`` enabled (and ``tracking``
-    given) the net is wrapped in :class:`~paperlib.control.hold.TerminalHold`.
+    given) the net is wrapped in :class:`~paperlib.control.hold.TerminalHold` (which
+    turns to the final desired heading, given ``headings``).
     """
     starts = np.atleast_2d(starts)
     x0 = np.stack([quad.hover_state(p) for p in starts])
@@ -125,7 +126,8 @@ def fly_two_waypoint(
     if hold is not None and hold.enabled:
         if tracking is None:
             raise ValueError("the terminal hold needs the tracking parameters")
-        ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s)
+        final = None if headings is None else np.asarray(headings, dtype=float)[..., -1]
+        ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s, final)
     arrived_at = np.full(len(x0), np.inf)
 
     closest = np.full(len(x0), np.inf)  # to wp1 so far

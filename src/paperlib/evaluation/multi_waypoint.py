@@ -178,7 +178,7 @@ def run_track7(policy: Policy, P: Params, sp: SimParams) -> tuple[list[Flight], 
         }
         for r in tc.records
     ]
-    sg = StopAndGoController(policy, veh, task.waypoints, switch_radius_m=P.d_tol_m)
+    sg = StopAndGoController(policy, veh, task.waypoints, P.d_tol_m, P.transition.pass_radius_m)
     res = fly(with_hold(sg, task, P, sp), task, veh, sp, mw.t_max_s)
     flights.append(_flight("WN&CNet stop-and-go", res, task, sp, "per step"))
     m["terminal_hold"] = P.hold.enabled
