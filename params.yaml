@@ -66,7 +66,7 @@ train:                          # WN&CNet (paper Sec. II-D; widths not given the
   device: auto                  # auto (CUDA when present) | cpu | cuda
 
 dagger:                         # DAgger (Ross et al. 2011): the planner relabels the states the net visits (README)
-  rounds: 2                     # relabel-and-retrain rounds (0: the net of the train stage is final)
+  rounds: 3                     # relabel-and-retrain rounds (0: the net of the train stage is final)
   n_tasks: 2500                 # dataset tasks flown by the net per round (the first ones; train and val)
   states_per_task: 2            # states of each flight, uniform in time until the arrival, planned from
   horizon_s: 0.4                # pairs kept from each new plan: its first this many seconds (the pairs' delay skipped), s
