@@ -65,6 +65,21 @@ def classify_track(waypoints: np.ndarray) -> list[Turn]:
     return [classify_turn(w[i], w[i + 1], w[i + 2]) for i in range(len(w) - 2)]
 
 
+def pair_passed(
+    p: np.ndarray, v: np.ndarray, w1: np.ndarray, w2: np.ndarray, radius: float
+) -> np.ndarray:
+    """(B,) True where ``w1`` (B, 3) of the target pair ``(w1, w2)`` counts as passed.
+
+    Passed: within ``radius`` of ``w1`` and past the plane through it normal to
+    ``w2 - w1``; or, ``w1`` missed, within ``radius`` of ``w2`` and slower than 0.5 m/s
+    (the net would hover there for good). ``p``, ``v``: (B, 3) position and velocity.
+    """
+    past = np.linalg.norm(p - w1, axis=-1) <= radius
+    past &= np.sum((p - w1) * (w2 - w1), axis=-1) >= 0.0
+    stalled = np.linalg.norm(p - w2, axis=-1) <= radius
+    return past | stalled & (np.linalg.norm(v, axis=-1) < 0.5)
+
+
 class StopAndGoController:
     """The net alone, switching targets at each passed waypoint (the baseline).
 
@@ -75,11 +90,8 @@ class StopAndGoController:
     waypoints : (K, 3) waypoints to pass in order, the last one to stop at, m, world.
     switch_radius_m : ``wp_i`` counts as passed when the observed position comes within
         this distance of it (default the pass tolerance of the dataset, 0.2 m).
-    pass_radius_m : ... or within this distance of it and past the plane through it
-        normal to ``wp_{i+1} - wp_i`` (the pass test of :class:`TransitionController`);
-        a ``wp_i`` missed by more counts as passed once the vehicle is this close to
-        ``wp_{i+1}`` and slower than 0.5 m/s (it would hover there for good). Default:
-        ``switch_radius_m``.
+    pass_radius_m : ... or passed by :func:`pair_passed` with this radius (the pass test
+        of :class:`TransitionController`). Default: ``switch_radius_m``.
 
     Attributes
     ----------
@@ -115,12 +127,8 @@ class StopAndGoController:
         p, v = obs[:, quad.P], obs[:, quad.V]
         last = len(self.wps) - 2  # the final pair stays: its second waypoint is the stop
         w1, w2 = self._targets()
-        d1 = np.linalg.norm(p - w1, axis=1)
-        beyond = np.sum((p - w1) * (w2 - w1), axis=1) >= 0.0
-        stalled = (np.linalg.norm(p - w2, axis=1) <= self.pass_radius) & (
-            np.linalg.norm(v, axis=1) < 0.5
-        )
-        passed = (d1 <= self.radius) | (d1 <= self.pass_radius) & beyond | stalled
+        passed = np.linalg.norm(p - w1, axis=1) <= self.radius
+        passed |= pair_passed(p, v, w1, w2, self.pass_radius)
         passed &= self.index < last
         for b in np.nonzero(passed)[0]:
             self.index[b] += 1
@@ -490,11 +498,7 @@ class TransitionController:
         p, v = xh[0, quad.P], xh[0, quad.V]
         w1, w2 = self.wps[a], self.wps[a + 1]
         if not self._passed:
-            near = np.linalg.norm(p - w1) <= self.tp.pass_radius_m
-            self._passed = bool(near and np.dot(p - w1, w2 - w1) >= 0.0)
-            # Fallback: a missed wp_a still ends in the hover at wp_{a+1}.
-            if not self._passed and np.linalg.norm(p - w2) <= self.tp.pass_radius_m:
-                self._passed = np.linalg.norm(v) < 0.5
+            self._passed = bool(pair_passed(p, v, w1, w2, self.tp.pass_radius_m))
             if not self._passed:
                 return False
         if np.linalg.norm(p - w2) <= self.tp.pass_radius_m:
