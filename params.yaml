@@ -87,8 +87,8 @@ delay_sweep:                    # paper Fig. delay
   t_max_s: 8.0                  # flight time limit, s
 
 minco:                          # time-optimal MINCO through fixed waypoints (paper Sec. II-E; Wang et al. 2022)
-  rho: 500.0                    # time weight rho in rho*T + jerk energy + penalties, 1/s
-  v_max_m_s: 6.0                # speed bound |v| (paper's flights reach 5-6 m/s), m/s
+  rho: 50000.0                  # time weight rho in rho*T + jerk energy + penalties (500: near minimum-jerk, 8.1 s on track7; README: MINCO), 1/s
+  v_max_m_s: 12.0               # speed bound |v|, whole tracks and transition segments (CPC reaches ~9.3 m/s on track7), m/s
   tilt_max_rad: 1.2             # tilt bound (about 69 deg), rad
   tilt_rate_max_rad_s: 8.0      # bound on sqrt(omega_x^2 + omega_y^2) (vehicle allows 10), rad/s
   thrust_margin_N: 0.2          # thrust kept in [thrust_min + margin, thrust_max - margin], N
@@ -96,6 +96,7 @@ minco:                          # time-optimal MINCO through fixed waypoints (pa
   w_thrust: 10000.0             # weight of the cubic thrust violation (0 disables)
   w_tilt: 10000.0               # weight of the cubic tilt violation (0 disables)
   w_rate: 100.0                 # weight of the cubic tilt-rate violation (0 disables)
+  pieces_per_segment: 1         # pieces between consecutive fixed points; their n-1 inner points are free (README: MINCO)
   samples_per_piece: 16         # trapezoid intervals per piece for the penalties
   init_speed_m_s: 3.0           # initial durations = piece length / this, m/s
   max_iter: 200                 # L-BFGS-B iteration cap
@@ -127,8 +128,8 @@ transition:                     # MINCO transition between WN&CNet flights (pape
   rollout_t_max_s: 1.5          # net rollout from hover at the next waypoint that predicts p_out, s
   min_leg_s: 0.1                # the net flies at least this long after a hand-back, s
   minco_max_iter: 100           # L-BFGS iteration cap of the online MINCO solve (bounds T_p; track7 converges within 50)
-  minco_rho: 5000.0             # time weight rho of the transition segments (minco.rho is for whole tracks), 1/s
-  minco_v_max_m_s: 12.0         # speed bound of the transition segments: they join net flights of up to ~10 m/s (minco.v_max_m_s is for whole tracks), m/s
+  minco_rho: 500000.0           # time weight rho of the transition segments (5000: track7 5.71 s, T_p 12.5 ms; README: transition), 1/s
+  minco_pieces_per_segment: 1   # pieces per segment of the transition segments (minco.pieces_per_segment is for whole tracks)
 
 multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C, III-D)
   t_max_s: 20.0                 # time limit of a 7-waypoint flight, s

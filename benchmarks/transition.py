@@ -25,7 +25,7 @@ import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from paperlib import config
-from paperlib.control.transition import guess_durations
+from paperlib.control.transition import guess_durations, segment_params
 from paperlib.minco import Minco, optimize_time
 from paperlib.minco.optimize import Penalty, total_cost
 from planner import machine
@@ -55,9 +55,7 @@ def main() -> None:
     a = ap.parse_args()
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
-    mp = P.minco.model_copy(
-        update={"max_iter": P.transition.minco_max_iter, "rho": P.transition.minco_rho}
-    )
+    mp = segment_params(P.minco, P.transition)
     probs = problems(a.n, P.transition.v_out_m_s)
 
     def solve(head, tail, via) -> float:

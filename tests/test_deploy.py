@@ -481,10 +481,10 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
 @NEEDS_NET
 @pytest.mark.skip(
     reason="issue 8's target waits for the first track7 transition: in paperlib.sim the "
-    "net + transition passes all 7 waypoints within 0.3 m (E_max 0.19 m, "
+    "net + transition passes all 7 waypoints within 0.3 m (E_max 0.23 m, "
     "multi_waypoint.json) but enters the first transition at 6.2 m/s 0.5 m before "
-    "waypoint 2 and overshoots it to x = 3.39 m; over MAVLink the geofence (x <= 2.9 m) "
-    "ends the flight at x = 2.96 m"
+    "waypoint 2 and overshoots it to x = 3.37 m; over MAVLink the geofence (x <= 2.9 m) "
+    "ends the flight at x = 2.91 m"
 )
 def test_track7_with_the_trained_net() -> None:
     t7 = load_track("track7")

@@ -32,6 +32,7 @@ PARAMS = MincoParams(
     w_thrust=1e4,
     w_tilt=1e4,
     w_rate=1e2,
+    pieces_per_segment=1,
     samples_per_piece=16,
     init_speed_m_s=3.0,
     max_iter=200,
@@ -307,3 +308,31 @@ def test_track7_minimum_time_is_faster_with_a_smaller_time_weight_penalty() -> N
     assert fs.thrust.max() < VEH.thrust_max_N
     # speed reached on the paper's track: paper's MINCO row v_max 5.0 m/s, t_f 8.20 s
     assert 3.0 < np.max(np.linalg.norm(m.vel(t), axis=1)) < PARAMS.v_max_m_s * 1.02
+
+
+def test_free_inner_points_pass_the_fixed_waypoints_and_lower_the_cost() -> None:
+    """Two pieces per segment (one free point each) on track7: same fixed points, lower cost."""
+    head = np.zeros((3, 3))
+    tail = np.zeros((3, 3))
+    head[0], tail[0] = TRACK7_START, TRACK7_END
+    stiff = {"w_thrust": 1e6, "w_tilt": 1e6, "w_rate": 1e4}  # penalties that hold at this rho
+    p1 = PARAMS.model_copy(update={"rho": 5e4, "v_max_m_s": 12.0, "max_iter": 300, **stiff})
+    one, i1 = optimize_time(head, tail, TRACK7_WAYPOINTS, VEH, p1)
+    p2 = p1.model_copy(update={"pieces_per_segment": 2})
+    two, i2 = optimize_time(head, tail, TRACK7_WAYPOINTS, VEH, p2)
+    assert one.n_pieces == 8 and two.n_pieces == 16
+    np.testing.assert_allclose(two.pos(two.junction_times[2:-1:2]), TRACK7_WAYPOINTS, atol=1e-10)
+    assert len(i2["segment_times_s"]) == 8
+    assert np.isclose(np.sum(i2["segment_times_s"]), two.total_time)
+    assert i2["cost"] < i1["cost"]
+    assert two.total_time < one.total_time
+    t = np.linspace(0, two.total_time, 4001)
+    fs = flatness.flat_to_state(two.vel(t), two.acc(t), two.jerk(t), VEH)
+    assert fs.thrust.max() < VEH.thrust_max_N
+
+
+def test_optimize_time_refuses_initial_durations_of_the_wrong_length() -> None:
+    head, tail = np.zeros((3, 3)), np.zeros((3, 3))
+    tail[0] = [1.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="need 2 durations"):
+        optimize_time(head, tail, np.array([[0.5, 0.5, 0.0]]), VEH, PARAMS, durations0=[1.0])

@@ -197,6 +197,7 @@ class MincoParams(_Section):
     w_thrust: NonNegFloat  #: weight of the cubic thrust violation (0 disables)
     w_tilt: NonNegFloat  #: weight of the cubic tilt violation (0 disables)
     w_rate: NonNegFloat  #: weight of the cubic tilt-rate violation (0 disables)
+    pieces_per_segment: Annotated[int, Field(ge=1)]  #: pieces between fixed points (n-1 free)
     samples_per_piece: Annotated[int, Field(ge=1)]  #: trapezoid intervals per piece
     init_speed_m_s: PosFloat  #: initial durations = piece length / this, m/s
     max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS iteration cap
@@ -238,7 +239,7 @@ class TransitionParams(_Section):
     min_leg_s: PosFloat  #: the net flies at least this long after a hand-back before re-entering, s
     minco_max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS cap of the online MINCO (bounds T_p)
     minco_rho: PosFloat  #: time weight rho of the transition segments (minco.rho elsewhere), 1/s
-    minco_v_max_m_s: PosFloat  #: speed bound of the transition segments (not minco's), m/s
+    minco_pieces_per_segment: Annotated[int, Field(ge=1)]  #: ... and their pieces per segment
 
 
 class MultiWaypointParams(_Section):

@@ -281,6 +281,17 @@ def predict_exit(
     )
 
 
+def segment_params(minco: MincoParams, transition: TransitionParams) -> MincoParams:
+    """The ``minco`` settings with the transition's own cap, time weight and pieces."""
+    return minco.model_copy(
+        update={
+            "max_iter": transition.minco_max_iter,
+            "rho": transition.minco_rho,
+            "pieces_per_segment": transition.minco_pieces_per_segment,
+        }
+    )
+
+
 def guess_durations(head: np.ndarray, tail: np.ndarray, via: np.ndarray) -> np.ndarray:
     """Initial MINCO durations (M,) s: each piece at the mean of its end speeds, +20 %.
 
@@ -391,13 +402,7 @@ class TransitionController:
             raise ValueError(f"an odd number of waypoints ({K}) needs the start position")
         self.policy, self.veh, self.sp = policy, vehicle, sim_params
         self.tp, self.kp = transition, tracking
-        self.mp = minco.model_copy(
-            update={
-                "max_iter": transition.minco_max_iter,
-                "rho": transition.minco_rho,
-                "v_max_m_s": transition.minco_v_max_m_s,
-            }
-        )
+        self.mp = segment_params(minco, transition)
         self.period = sim_params.control_period_s
         # One BLAS thread for the process, set once: L-BFGS-B's tiny dense algebra runs
         # several times slower when OpenBLAS spreads it over busy cores, and switching

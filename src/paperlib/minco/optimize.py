@@ -13,8 +13,13 @@ and the penalty ``P`` a sum of weighted cubic violations (``max(0, g)^3``) of
 * tilt        ``g = cos(theta_max) - z_b.e3``,
 * tilt rate   ``g = omega_x^2 + omega_y^2 - omega_max^2``,
 
-all through the flatness map of :mod:`paperlib.minco.flatness` (drag included). The
-gradient w.r.t. the durations, by the adjoint of the MINCO system, drives
+all through the flatness map of :mod:`paperlib.minco.flatness` (drag included).
+
+With ``pieces_per_segment = n > 1`` each segment between two fixed waypoints is split into
+``n`` pieces whose ``n - 1`` inner junction points are free decision variables too
+(GCOPTER's free intermediate points, without corridors): one quintic per segment cannot
+brake, turn and accelerate again within a segment, ``n`` of them can. The gradients
+w.r.t. the durations and the free points, by the adjoint of the MINCO system, drive
 ``scipy.optimize.minimize(method="L-BFGS-B", jac=True)``.
 """
 
@@ -174,6 +179,24 @@ def initial_durations(head: np.ndarray, tail: np.ndarray, waypoints: np.ndarray,
     return np.maximum(np.linalg.norm(np.diff(pts, axis=0), axis=1) / speed, 0.05)
 
 
+def _split(
+    head: np.ndarray, tail: np.ndarray, wps: np.ndarray, T: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split each of the ``len(T)`` segments into ``n`` pieces of equal duration.
+
+    Returns the (M*n,) durations, the indices of the fixed waypoints among the M*n - 1
+    junctions, and the initial free points: the one-piece-per-segment trajectory's
+    positions at the inner junction times.
+    """
+    M = len(T)
+    fixed = np.arange(1, M) * n - 1
+    if n == 1:
+        return T, fixed, np.zeros((0, 3))
+    coarse = Minco.from_waypoints(head, tail, wps, T)
+    t_in = coarse.junction_times[:-1, None] + T[:, None] * (np.arange(1, n) / n)[None, :]
+    return np.repeat(T / n, n), fixed, coarse.pos(t_in.ravel())
+
+
 def optimize_time(
     head: np.ndarray,
     tail: np.ndarray,
@@ -182,21 +205,23 @@ def optimize_time(
     params: MincoParams,
     durations0: np.ndarray | None = None,
 ) -> tuple[Minco, dict[str, Any]]:
-    """Minimise ``rho T + energy + penalties`` over the durations (waypoints fixed).
+    """Minimise ``rho T + energy + penalties`` over the durations (and the free points).
 
     Parameters
     ----------
     head, tail : (3, 3) [p; v; a] boundary states, world frame.
     waypoints : (M-1, 3) fixed intermediate waypoints, m.
     vehicle : mass, drag and thrust range used by the penalties.
-    params : weights, limits and L-BFGS settings.
-    durations0 : (M,) initial durations, s; default :func:`initial_durations`.
+    params : weights, limits, ``pieces_per_segment`` and L-BFGS settings.
+    durations0 : (M,) initial segment durations, s; default :func:`initial_durations`.
 
     Returns
     -------
-    traj : the optimised :class:`Minco`.
+    traj : the optimised :class:`Minco`, ``M * pieces_per_segment`` pieces; the fixed
+        waypoints are its junctions ``n - 1, 2n - 1, ...``.
     info : ``solve_s`` (wall time), ``iterations``, ``nfev``, ``cost``, ``success``,
-        ``message``, ``total_time_s``.
+        ``message``, ``total_time_s``, ``segment_times_s`` (M,) (the time spent between
+        consecutive fixed points).
     """
     t0 = time.perf_counter()
     head = np.asarray(head, dtype=float).reshape(3, 3)
@@ -205,20 +230,32 @@ def optimize_time(
     penalty = Penalty.make(vehicle, params)
     if durations0 is None:
         durations0 = initial_durations(head, tail, wps, params.init_speed_m_s)
+    T0 = np.asarray(durations0, dtype=float).reshape(-1)
+    if len(T0) != len(wps) + 1:
+        raise ValueError(f"{len(wps)} waypoints need {len(wps) + 1} durations, got {len(T0)}")
+    n = params.pieces_per_segment
+    T0, fixed, free0 = _split(head, tail, wps, T0, n)
+    m = len(T0)
+    free = np.setdiff1d(np.arange(m - 1), fixed)
+    q = np.zeros((m - 1, 3))
+    q[fixed] = wps
 
-    def fun(tau: np.ndarray) -> tuple[float, np.ndarray]:
-        traj = Minco.from_waypoints(head, tail, wps, tau_to_T(tau))
-        cost, gT, _ = total_cost(traj, penalty, params)
-        return cost, gT * grad_tau(tau)
+    def build(z: np.ndarray) -> Minco:
+        q[free] = z[m:].reshape(-1, 3)
+        return Minco.from_waypoints(head, tail, q, tau_to_T(z[:m]))
+
+    def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
+        cost, gT, gq = total_cost(build(z), penalty, params)
+        return cost, np.concatenate([gT * grad_tau(z[:m]), gq[free].ravel()])
 
     res = minimize(
         fun,
-        T_to_tau(np.asarray(durations0, dtype=float)),
+        np.concatenate([T_to_tau(T0), free0.ravel()]),
         jac=True,
         method="L-BFGS-B",
         options={"maxiter": params.max_iter, "gtol": params.gtol, "ftol": params.ftol},
     )
-    traj = Minco.from_waypoints(head, tail, wps, tau_to_T(res.x))
+    traj = build(res.x)
     info = {
         "solve_s": time.perf_counter() - t0,
         "iterations": int(res.nit),
@@ -227,5 +264,6 @@ def optimize_time(
         "success": bool(res.success),
         "message": str(res.message),
         "total_time_s": traj.total_time,
+        "segment_times_s": traj.durations.reshape(-1, n).sum(axis=1),
     }
     return traj, info
