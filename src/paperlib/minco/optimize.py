@@ -242,7 +242,7 @@ def optimize_time(
 
     def build(z: np.ndarray) -> Minco:
         q[free] = z[m:].reshape(-1, 3)
-        return Minco.from_waypoints(head, tail, q, tau_to_T(z[:m]))
+        return Minco.from_waypoints(head, tail, q.copy(), tau_to_T(z[:m]))
 
     def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
         cost, gT, gq = total_cost(build(z), penalty, params)
