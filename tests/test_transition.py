@@ -273,3 +273,12 @@ def test_an_opposite_turn_enters_and_exits_by_the_chosen_criterion(params, by: s
     thrust = 4.0
     assert np.linalg.norm(model_acceleration(x, thrust, VEH)) > tp.a_in_m_s2
     assert ctrl._entry_due(1.0, x[None], thrust) == (by == "speed")
+
+
+def test_longest_run_measures_the_longest_slow_stretch() -> None:
+    from paperlib.evaluation.multi_waypoint import longest_run
+
+    assert longest_run(np.array([0, 1, 1, 0, 1, 1, 1, 0], dtype=bool)) == 3
+    assert longest_run(np.array([1, 1], dtype=bool)) == 2  # runs touching both ends count
+    assert longest_run(np.zeros(5, dtype=bool)) == 0
+    assert longest_run(np.zeros(0, dtype=bool)) == 0

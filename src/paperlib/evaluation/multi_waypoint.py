@@ -219,6 +219,13 @@ def fly_moving(policy: Policy, track: MovingTrack, P: Params, sp: SimParams) -> 
     }
 
 
+def longest_run(mask: np.ndarray) -> int:
+    """Length of the longest run of consecutive True values in ``mask`` (1-D)."""
+    edges = np.diff(np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return int(np.max(ends - starts)) if len(starts) else 0
+
+
 def run_flower(policy: Policy, P: Params, sp: SimParams, pass_m: float) -> tuple[Flight, dict]:
     """One lap of the flower with the transition; completion and the no-hover check."""
     task = flower_task()
@@ -228,12 +235,14 @@ def run_flower(policy: Policy, P: Params, sp: SimParams, pass_m: float) -> tuple
     t_last = float(sim.closest_approach(f.t, pos, task.waypoints[-2])[1][0])
     sel = (f.t >= t_first) & (f.t <= t_last)
     v_min = float(f.speed[sel].min()) if sel.any() else 0.0
+    slow = sel & (f.speed < P.multi_waypoint.flower_min_speed_m_s)
     done = bool(np.isfinite(f.tf_s) and np.all(f.errors_m <= pass_m) and t_last > t_first)
     no_hover = bool(done and v_min >= P.multi_waypoint.flower_min_speed_m_s)
     m = {
         "flower_completed": bool(done and no_hover),
         "flower_all_passed": done,
         "flower_min_speed_m_s": v_min,
+        "flower_slow_max_s": longest_run(slow) * sp.control_period_s,
         "flower_tf_s": f.tf_s if np.isfinite(f.tf_s) else None,
         "flower_emax_m": f.emax_m,
         "flower_tp_ms_median": float(np.median(tc.tp_s) * 1e3) if len(tc.tp_s) else None,
