@@ -53,6 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--hover-throttle", type=float, default=None, help="throttle at hover, 0..1")
     ap.add_argument("--max-time", type=float, default=None, help="flight (or dry run) time limit")
     ap.add_argument("--dry-run", action="store_true", help="run everything, send no commands")
+    ap.add_argument(
+        "--sitl",
+        action="store_true",
+        help="fly the simulated vehicle (paperlib-sitl in this process, UDP loopback) in "
+        "lockstep: simulated time, repeatable, the flight of paperlib.sim (--url ignored)",
+    )
     ap.add_argument("--log", default="results/flights/deploy.parquet", help="flight log path")
     ap.add_argument("-v", "--verbose", action="store_true")
     return ap
@@ -88,16 +94,34 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"error: {exc}")
         return 2
-    dep = Deployment(
-        settings,
-        policy,
-        vehicle,
-        track,
-        delay_s=float(ck["meta"].get("delay_s", 0.0)),
-        log_path=args.log,
-        params=P,
-    )
-    out = dep.run()
+    delay_s = float(ck["meta"].get("delay_s", 0.0))
+    if args.sitl:
+        from paperlib.deploy.sitl import SitlConfig, fly_lockstep
+
+        cfg = SitlConfig(
+            autopilot=settings.autopilot,
+            latency_s=delay_s,
+            hover_throttle=settings.hover_throttle,
+            start=tuple(track.start),
+        )
+        out, sitl = fly_lockstep(
+            settings,
+            policy,
+            vehicle,
+            track,
+            P.sim,
+            cfg,
+            delay_s=delay_s,
+            log_path=args.log,
+            params=P,
+        )
+        for t, event in sitl.events:
+            print(f"vehicle {t:8.3f} s  {event}")
+    else:
+        dep = Deployment(
+            settings, policy, vehicle, track, delay_s=delay_s, log_path=args.log, params=P
+        )
+        out = dep.run()
     s = out.summary
     print(f"{out.reason.name} (exit {out.exit_code}): {out.message}")
     if "loop_rate_hz" in s:

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import time
+from collections.abc import Iterator
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -47,6 +49,71 @@ class Clock:
         dt = (t - self.now()) / self.scale
         if dt > 0:
             time.sleep(dt)
+
+
+class LockstepClock:
+    """Simulated time shared by the threads of one process, advanced in lockstep.
+
+    Every thread that uses it runs inside :meth:`participant`. One participant runs at a
+    time: when it sleeps, time jumps to the earliest wake-up asked for (ties go to the
+    lower ``rank``) and that participant runs. Computing takes no simulated time and no
+    thread is ever late, so a flight over a real link (UDP loopback) is as repeatable as
+    the simulator, and runs as fast as the CPU allows. No participant runs until all
+    ``n`` have entered.
+    """
+
+    def __init__(self, n: int) -> None:
+        if n < 1:
+            raise ValueError(f"a lockstep clock needs at least one participant, got {n}")
+        self._n, self._t = n, 0.0
+        self._cv = threading.Condition()
+        self._rank: dict[int, int] = {}
+        self._wake: dict[int, tuple[float, int]] = {}  # sleeping thread -> (time, rank)
+        self._turn: int | None = None
+
+    def now(self) -> float:
+        return self._t
+
+    @contextlib.contextmanager
+    def participant(self, rank: int) -> Iterator[None]:
+        """Run the calling thread as a participant (it waits for its first turn)."""
+        me = threading.get_ident()
+        with self._cv:
+            self._rank[me] = rank
+            self._wait(me, self._t)
+        try:
+            yield
+        finally:
+            with self._cv:
+                self._n -= 1
+                del self._rank[me]
+                if self._turn == me:
+                    self._turn = None
+                self._schedule()
+
+    def sleep_until(self, t: float) -> None:
+        """Sleep until ``now() >= t`` (returns at once if it already is)."""
+        me = threading.get_ident()
+        if me not in self._rank:
+            raise RuntimeError("sleep_until on a LockstepClock outside participant()")
+        if t > self._t:
+            with self._cv:
+                self._wait(me, t)
+
+    def _wait(self, me: int, t: float) -> None:  # the condition is held
+        self._wake[me] = (t, self._rank[me])
+        if self._turn == me:
+            self._turn = None
+        self._schedule()
+        while self._turn != me:
+            self._cv.wait()
+        del self._wake[me]
+        self._t = max(self._t, t)
+
+    def _schedule(self) -> None:  # the condition is held
+        if self._turn is None and self._wake and len(self._wake) == self._n:
+            self._turn = min(self._wake, key=self._wake.__getitem__)
+            self._cv.notify_all()
 
 
 class TermiosSerial(mavutil.mavfile):

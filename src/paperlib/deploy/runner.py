@@ -43,7 +43,14 @@ from paperlib.deploy.flightlog import (
     waypoint_errors,
     write_log,
 )
-from paperlib.deploy.link import Clock, drain, is_autopilot_heartbeat, mavlink, open_link
+from paperlib.deploy.link import (
+    Clock,
+    LockstepClock,
+    drain,
+    is_autopilot_heartbeat,
+    mavlink,
+    open_link,
+)
 from paperlib.deploy.settings import DeploySettings
 from paperlib.deploy.state import StateAssembler, StateSample
 from paperlib.deploy.throttle import ThrottleCurve
@@ -94,6 +101,9 @@ class Deployment:
         strategy flies :class:`~paperlib.control.transition.TransitionController` (both
         with the ``tracking`` gains, their predictor set to the deploy delay). None: the
         net alone, stop-and-go.
+    clock : the loop's clock; default the wall clock scaled by ``settings.time_scale``
+        (a :class:`~paperlib.deploy.link.LockstepClock` flies a simulated vehicle in
+        lockstep, :func:`~paperlib.deploy.sitl.run_lockstep`).
     """
 
     def __init__(
@@ -106,6 +116,7 @@ class Deployment:
         conn: Any = None,
         log_path: str | Path | None = None,
         params: Params | None = None,
+        clock: Clock | LockstepClock | None = None,
     ) -> None:
         self.s, self.veh, self.track = settings, vehicle, track
         self.profile = PROFILES[settings.autopilot]
@@ -114,7 +125,7 @@ class Deployment:
         self.switcher = WaypointSwitcher(track, settings.switch_radius_m)
         self.delay = settings.delay_s if settings.delay_s >= 0 else delay_s
         self.ctrl, self.net = self._controller(policy, params)
-        self.clock = Clock(settings.time_scale)
+        self.clock = clock if clock is not None else Clock(settings.time_scale)
         self.conn, self._own_conn = conn, conn is None
         self.log_path = log_path
         self.flog = FlightLog()

@@ -26,9 +26,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import socket
 import threading
 from collections import Counter, deque
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -36,11 +39,25 @@ from paperlib import config, quad
 from paperlib.config import SimParams
 from paperlib.deploy import frames
 from paperlib.deploy.autopilot import PROFILES, px4_custom_mode
-from paperlib.deploy.link import Clock, TermiosSerial, drain, mavlink, open_link
+from paperlib.deploy.link import (
+    Clock,
+    LockstepClock,
+    TermiosSerial,
+    drain,
+    mavlink,
+    open_link,
+)
 from paperlib.deploy.throttle import ThrottleCurve
 from paperlib.sim import rate_loop_torque
 
+if TYPE_CHECKING:
+    from paperlib.control.wncnet import Policy
+    from paperlib.deploy.runner import FlightOutcome
+    from paperlib.deploy.settings import DeploySettings
+    from paperlib.deploy.track import Track
+
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 SPOOF_SYSTEM_ID = 42  #: system id of the foreign vehicle of ``noise=True``
 
 
@@ -80,18 +97,25 @@ class SitlVehicle:
     events : list of ``(t, text)`` (mode changes, acks, failsafes).
     """
 
-    def __init__(self, cfg: SitlConfig, vehicle: quad.Vehicle, sim: SimParams, conn=None) -> None:
+    def __init__(
+        self,
+        cfg: SitlConfig,
+        vehicle: quad.Vehicle,
+        sim: SimParams,
+        conn=None,
+        clock: Clock | LockstepClock | None = None,
+    ) -> None:
         self.cfg, self.veh, self.sim = cfg, vehicle, sim
         self.profile = PROFILES[cfg.autopilot]
         self.curve = ThrottleCurve(vehicle.hover_thrust_N, cfg.hover_throttle, vehicle.thrust_max_N)
         self.conn = (
             conn if conn is not None else open_link(cfg.url, cfg.system_id, cfg.component_id)
         )
-        self.clock = Clock(cfg.time_scale)
+        self.clock = clock if clock is not None else Clock(cfg.time_scale)
         self.rng = np.random.default_rng(cfg.seed)
         self.x = quad.hover_state(cfg.start, cfg.yaw_rad)
         self.thrust = vehicle.hover_thrust_N
-        self.t = 0.0
+        self.t, self._k = 0.0, 0  # simulated time = steps x sim.dt_s (no drift)
         self.mode, self.armed, self.landed = "hold", False, False
         self.setpoint = None
         self.last_sp = -np.inf
@@ -136,7 +160,8 @@ class SitlVehicle:
     def step(self) -> None:
         """Advance the simulated vehicle by ``sim.dt_s``."""
         dt = self.sim.dt_s
-        self.t += dt
+        self._k += 1
+        self.t = self._k * dt
         if not self.flying:
             return  # held at hover (before engaging) or resting on the ground
         if self.mode == "control" and self.t - self.last_sp > self.cfg.offboard_loss_s:
@@ -270,14 +295,22 @@ class SitlVehicle:
 
     def serve(self) -> None:
         """One service pass: receive, then send what is due at the current time."""
+        self.receive()
+        self.send_due()
+
+    def receive(self) -> None:
+        """Handle every message waiting on the link."""
         for msg in drain(self.conn):
             self._handle(msg)
+
+    def send_due(self) -> None:
+        """Send what is due at the current time: heartbeat, state (into the FIFO), FIFO."""
         if self.t >= self.cfg.mute_after_s:
             return
         if self.t >= self._next_hb and self.t < self.cfg.mute_heartbeat_after_s:
             self._heartbeat()
             self._next_hb = self.t + 1.0
-        if self.t >= self._next_state:
+        if self.t >= self._next_state - 1e-9:
             for m in self._state_messages():
                 if self.rng.random() >= self.cfg.loss_prob:
                     self.fifo.append((self.t + self.cfg.latency_s, m))
@@ -294,13 +327,81 @@ class SitlVehicle:
         while (stop is None or not stop.is_set()) and self.t < duration_s:
             now = self.clock.now()
             n = 0
-            while self.t + dt <= now and n < 8:
+            while (self._k + 1) * dt <= now + 1e-9 and n < 8:
+                self.receive()  # a command that has arrived applies to this step
                 self.step()
+                self.send_due()
                 n += 1
-                if self.t >= self._next_state:
-                    self.serve()
             self.serve()
-            self.clock.sleep_until(self.t + dt)
+            self.clock.sleep_until((self._k + 1) * dt)
+
+
+def run_lockstep(clock: LockstepClock, sitl: SitlVehicle, fly: Callable[[], T]) -> T:
+    """Serve ``sitl`` in a thread while ``fly()`` runs here, in lockstep on ``clock``.
+
+    ``clock`` is a ``LockstepClock(2)`` that ``sitl`` and whatever ``fly`` drives (a
+    :class:`~paperlib.deploy.runner.Deployment`) were built with; the vehicle has rank 0,
+    so at equal times it steps and sends before the companion reads.
+    """
+    stop = threading.Event()
+    failed: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            with clock.participant(0):
+                sitl.run(stop)
+        except BaseException as exc:  # reported in the caller's thread
+            failed.append(exc)
+
+    th = threading.Thread(target=serve, name="sitl-lockstep", daemon=True)
+    th.start()
+    try:
+        with clock.participant(1):
+            result = fly()
+    finally:
+        stop.set()
+        th.join(5.0)
+    if failed:
+        raise RuntimeError("the simulated vehicle failed") from failed[0]
+    return result
+
+
+def fly_lockstep(
+    settings: DeploySettings,
+    policy: Policy,
+    vehicle: quad.Vehicle,
+    track: Track,
+    sim: SimParams,
+    sitl_cfg: SitlConfig | None = None,
+    **deployment: Any,
+) -> tuple[FlightOutcome, SitlVehicle]:
+    """Fly ``track`` with the deploy loop against a simulated vehicle, in lockstep.
+
+    The two talk MAVLink over UDP loopback (a free port), each end encoding and decoding
+    with pymavlink, on one :class:`LockstepClock`: the flight is repeatable and is the
+    flight of :mod:`paperlib.sim` (same dynamics, delay and control period). ``sitl_cfg``
+    gives the vehicle's start and link behaviour (its ``url`` is replaced);
+    ``deployment`` goes to :class:`~paperlib.deploy.runner.Deployment` (``delay_s``,
+    ``params``, ``log_path``). Returns (outcome, vehicle).
+    """
+    from paperlib.deploy.runner import Deployment
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    conn = open_link(f"udpin:127.0.0.1:{port}", settings.system_id, settings.component_id)
+    cfg = replace(sitl_cfg or SitlConfig(start=tuple(track.start)), url=f"udpout:127.0.0.1:{port}")
+    clock = LockstepClock(2)
+    try:
+        sitl = SitlVehicle(cfg, vehicle, sim, clock=clock)
+        try:
+            dep = Deployment(settings, policy, vehicle, track, conn=conn, clock=clock, **deployment)
+            out = run_lockstep(clock, sitl, dep.run)
+        finally:
+            sitl.conn.close()
+    finally:
+        conn.close()
+    return out, sitl
 
 
 def pty_pair() -> tuple[TermiosSerial, str]:
