@@ -488,20 +488,25 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
     fence = {"geofence_min_m": (-1.0, -2.0, 0.0), "geofence_max_m": (7.0, 2.0, 2.0)}
     track = Track(start, wps[:-1], wps[-1])
     for lockstep, atol in ((False, 0.1), (True, 1e-6)):  # real time, then lockstep
-        out, _ = fly(
-            standin_policy,
-            track=track,
-            max_time_s=10.0,
-            params=P,
-            strategy="transition",
-            lockstep=lockstep,
-            **fence,
-        )
-        _print(f"transition lockstep={lockstep}", out.summary)
-        assert out.reason is EndReason.COMPLETED, out.message
-        errs = np.array(out.summary["waypoint_error_m"])
-        np.testing.assert_allclose(errs[:-1], ref.errors_m, atol=atol)
-        assert errs.max() < 0.3
+        check_transition_flight(standin_policy, track, ref.errors_m, lockstep, atol, **fence)
+
+
+def check_transition_flight(policy, track, ref_errors, lockstep, atol, **settings) -> None:
+    """``strategy: transition`` over MAVLink completes with the simulator's waypoint errors."""
+    out, _ = fly(
+        policy,
+        track=track,
+        max_time_s=30.0,
+        params=P,
+        strategy="transition",
+        lockstep=lockstep,
+        **settings,
+    )
+    _print(f"transition lockstep={lockstep}", out.summary)
+    assert out.reason is EndReason.COMPLETED, out.message
+    errs = np.array(out.summary["waypoint_error_m"])
+    np.testing.assert_allclose(errs[:-1], ref_errors, atol=atol)
+    assert errs.max() < 0.3
 
 
 def test_lockstep_clock_runs_one_thread_at_a_time_in_time_then_rank_order() -> None:
@@ -555,21 +560,9 @@ def test_track7_with_the_trained_net() -> None:
 
     policy = load_net(ROOT / "models")
     ref, _ = fly_transition(policy, track7_task(), P, sim_with_delay(P.sim, 0.03), 20.0)
-    t7 = load_track("track7")
-    out, _ = fly(
-        policy,
-        track=t7,
-        max_time_s=30.0,
-        params=P,
-        strategy="transition",
-        lockstep=True,
-        geofence_margin_m=1.0,
+    check_transition_flight(
+        policy, load_track("track7"), ref.errors_m, True, 1e-3, geofence_margin_m=1.0
     )
-    _print("track7", out.summary)
-    assert out.reason is EndReason.COMPLETED, out.message
-    errs = np.array(out.summary["waypoint_error_m"])
-    np.testing.assert_allclose(errs[:-1], ref.errors_m, atol=1e-3)
-    assert errs.max() < 0.3
 
 
 def test_strategy_setting_is_checked() -> None:
