@@ -1,9 +1,11 @@
 """The deploy loop: fly a trained WN&CNet on a MAVLink vehicle at a fixed rate.
 
 Sequence (PX4): wait for the vehicle HEARTBEAT (ours goes out at 1 Hz from then on);
-wait for a complete state and check it is near the track start; stream the net's
-setpoints for ``prestream_s``; request OFFBOARD, then arm, repeating until the
-heartbeat says armed in OFFBOARD; fly: each tick switch targets, run the controller on
+wait for a complete state and check it is near the track start; stream hover
+setpoints (zero rates, hover thrust) for ``prestream_s`` and until engaged; request
+OFFBOARD, then arm, repeating until the heartbeat says armed in OFFBOARD; fly (the
+controller's first call is the first tick in control, with the hover thrust as its
+thrust input, as in :mod:`paperlib.sim`): each tick switch targets, run the controller on
 ``[state, thrust commanded delay_s ago]``, send SET_ATTITUDE_TARGET (body rates FRD,
 normalised thrust, type_mask 128 = attitude ignored). ArduPilot: the same without the
 pre-stream, GUIDED_NOGPS, and GUID_OPTIONS bit 3 checked first.
@@ -124,6 +126,8 @@ class Deployment:
         self.curve = ThrottleCurve(vehicle.hover_thrust_N, settings.hover_throttle, t_max)
         self.switcher = WaypointSwitcher(track, settings.switch_radius_m)
         self.delay = settings.delay_s if settings.delay_s >= 0 else delay_s
+        self.transition: TransitionController | None = None  # strategy "transition"
+        self.hold: TerminalHold | None = None  # hold.enabled in params
         self.ctrl, self.net = self._controller(policy, params)
         self.clock = clock if clock is not None else Clock(settings.time_scale)
         self.conn, self._own_conn = conn, conn is None
@@ -164,11 +168,11 @@ class Deployment:
             ctrl: Any = TransitionController(
                 policy, veh, track.points, sp, P.transition, P.minco, tracking, start=track.start
             )
-            net = ctrl.net
+            self.transition, net = ctrl, ctrl.net
         else:
             ctrl = net = WNCNetController(policy, veh, *self.switcher.targets())
         if P.hold.enabled:
-            ctrl = TerminalHold.for_track(
+            ctrl = self.hold = TerminalHold.for_track(
                 ctrl, veh, track.start, track.points, P.hold, tracking, s.period_s
             )
         return ctrl, net
@@ -266,10 +270,12 @@ class Deployment:
 
     # ---------------------------------------------------------------- commands
     def _obs_thrust(self, now: float) -> float:
-        """Commanded thrust in force ``delay`` seconds ago (hover thrust before any)."""
-        t_obs, thrust = now - self.delay, self.veh.hover_thrust_N
+        """Commanded thrust in force just before ``delay`` seconds ago (hover thrust before
+        any): a command sent at exactly that instant is not yet counted, as the thrust
+        ``T(t - d)`` of :mod:`paperlib.sim` is the one of the step that ends there."""
+        t_obs, thrust = now - self.delay - 1e-6, self.veh.hover_thrust_N
         for t, T in self._cmd_hist:
-            if t > t_obs:
+            if t >= t_obs:
                 break
             thrust = T
         return thrust
@@ -351,6 +357,38 @@ class Deployment:
             log.warning("interrupted while streaming the safe setpoint")
 
     # ---------------------------------------------------------------- the loop
+    def _pair(self) -> int:
+        """Index k of the current target pair (points[k], points[k + 1]): the last once
+        the terminal hold has the vehicle, else the switcher's (stop-and-go) or the
+        transition controller's (which also moves on past a waypoint missed by more than
+        the switch radius)."""
+        if self.hold is not None and self.hold.held.any():
+            return max(len(self.track.points) - 2, 0)
+        if self.transition is None:
+            return self.switcher.index
+        return self.transition.pair
+
+    def _control(self, t: float, st: StateSample, now: float) -> tuple[np.ndarray, float]:
+        """The controller's command for state ``st`` at flight time ``t`` (and its wall
+        compute time, s); its first call is the first tick in control, so the controller
+        and the thrust history start where the simulator's flights start."""
+        obs = np.concatenate([st.x, [self._obs_thrust(now)]])[None]
+        c0 = time.perf_counter()
+        try:
+            cmd = self.ctrl(t, obs)[0]
+        except Exception as exc:
+            raise _Stop(
+                EndReason.CONTROLLER_ERROR, f"controller raised {type(exc).__name__}: {exc}"
+            ) from exc
+        compute = time.perf_counter() - c0
+        if self.ctrl.flags[0]:
+            raise _Stop(
+                EndReason.CONTROLLER_ERROR,
+                "controller fell back to its safe command (observation out of its range)",
+            )
+        self._cmd_hist.append((now, float(cmd[0])))
+        return cmd, compute
+
     def _fresh_state(self, now: float, t_phase0: float) -> StateSample | None:
         st = self.states.latest()
         if st is not None and now - st.recv_s <= self.s.state_timeout_s:
@@ -405,25 +443,17 @@ class Deployment:
                         )
                     phase, t_phase = ("fly" if s.dry_run else "prestream"), now
                     t_fly = now if s.dry_run else None
-                if phase == "fly" and self.switcher.update(st.x[quad.P]):
-                    if self.s.strategy == "stop_and_go":
-                        self.net.set_targets(*self.switcher.targets())
+                if (
+                    phase == "fly"
+                    and self.transition is None
+                    and self.switcher.update(st.x[quad.P])
+                ):
+                    self.net.set_targets(*self.switcher.targets())
                     log.info("t=%.2f s: targets -> pair %d", now - t_fly, self.switcher.index)
-                obs = np.concatenate([st.x, [self._obs_thrust(now)]])[None]
-                c0 = time.perf_counter()
-                try:
-                    cmd = self.ctrl(0.0 if t_fly is None else now - t_fly, obs)[0]
-                except Exception as exc:
-                    raise _Stop(
-                        EndReason.CONTROLLER_ERROR, f"controller raised {type(exc).__name__}: {exc}"
-                    ) from exc
-                compute = time.perf_counter() - c0
-                if self.ctrl.flags[0]:
-                    raise _Stop(
-                        EndReason.CONTROLLER_ERROR,
-                        "controller fell back to its safe command (observation out of its range)",
-                    )
-                self._cmd_hist.append((now, float(cmd[0])))
+                if phase == "fly":
+                    cmd, compute = self._control(now - t_fly, st, now)
+                else:  # the vehicle holds its hover until engaged: so does the setpoint
+                    cmd = np.array([self.veh.hover_thrust_N, 0.0, 0.0, 0.0])
                 if not s.dry_run:
                     throttle, sent = self._setpoint(cmd), True
                 else:
@@ -453,7 +483,7 @@ class Deployment:
                 if not s.dry_run and hb_new and not self.profile.in_control(self.hb):
                     raise _Stop(EndReason.LOST_CONTROL, "the autopilot left our mode or disarmed")
                 near = np.linalg.norm(st.x[quad.P] - self.track.end) <= s.arrival_radius_m
-                if self.switcher.last_pair and near:
+                if self._pair() >= len(self.track.points) - 2 and near:
                     t_arrived = now if t_arrived is None else t_arrived
                     if now - t_arrived >= s.settle_s and not s.dry_run:
                         raise _Stop(
@@ -479,7 +509,7 @@ class Deployment:
                 latency_s=lat,
                 throttle=throttle,
                 sent=sent,
-                target=self.switcher.index,
+                target=self._pair(),
                 safe=bool(np.any(self.ctrl.flags)),
             )
             self.flog.add(**row)
@@ -521,7 +551,7 @@ class Deployment:
             "rate_target_hz": self.s.rate_hz,
             "run_time_s": t_end,
             "failsafe_reaction_s": self.trigger_s,
-            "pairs_switched": self.switcher.index,
+            "pairs_switched": self._pair(),
             "messages_received": dict(self.rx),
             "messages_sent": dict(self.tx),
             "messages_ignored": self.ignored,
