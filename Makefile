@@ -29,6 +29,7 @@ bench: env
 	$(BIN)/python benchmarks/planner.py
 	$(BIN)/python benchmarks/tolerance.py -n 40
 	$(BIN)/python benchmarks/yaw_turn.py
+	$(BIN)/python benchmarks/hover_failures.py
 
 clean-venv:
 	rm -rf $(VENV)
