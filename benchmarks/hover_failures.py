@@ -91,11 +91,12 @@ def main() -> None:
         update={"pieces_per_segment": 3, "rho": 1e4, "w_thrust": 1e6, "w_tilt": 1e6,
                 "thrust_margin_N": 0.0, "max_iter": 300}
     )  # fmt: skip
-    ref_out, flown_out, minco_out = [], [], []
+    ref_out, flown_out, minco_out, minco_s = [], [], [], []
     for i in rest:
         head = np.stack([x[i, quad.P], x[i, quad.V], model_acceleration(x[i], thrust[i], veh)])
         tail = np.stack([W[i, 1], np.zeros(3), np.zeros(3)])
-        traj, _ = optimize_time(head, tail, np.zeros((0, 3)), veh, mp)
+        traj, info = optimize_time(head, tail, np.zeros((0, 3)), veh, mp)
+        minco_s.append(info["solve_s"])
         tau = np.linspace(0.05, traj.total_time, 200)
         ok = thrust_vector(traj.vel(tau), traj.acc(tau), veh)[2].max() <= 1.02 * veh.thrust_max_N
         far = np.linalg.norm(traj.pos(tau) - W[i, 1], axis=1).max()
@@ -136,6 +137,7 @@ def main() -> None:
         "rest_full_thrust_stop_feasible": int(np.isfinite(minco_out).sum()),
         "rest_full_thrust_stop_within_check_radius": int((minco_out <= r_hover).sum()),
         "rest_full_thrust_stop_farthest_median_m": _median(minco_out[np.isfinite(minco_out)]),
+        "rest_full_thrust_stop_plan_ms_median": _median(np.array(minco_s) * 1e3),
         "delay_s": sp.delay_s,
         "machine": machine(),
     }
