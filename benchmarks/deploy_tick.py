@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -23,6 +22,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
+from inference import latency
 from paperlib import config, quad
 from paperlib.deploy.cli import load_policy
 from paperlib.deploy.settings import settings_from
@@ -31,18 +31,6 @@ from paperlib.deploy.track import load_track
 from planner import machine
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def per_call_us(fn, n: int) -> float:
-    """Median of 5 batches of ``n`` calls, microseconds per call."""
-    fn()
-    runs = []
-    for _ in range(5):
-        t = time.perf_counter()
-        for _ in range(n):
-            fn()
-        runs.append((time.perf_counter() - t) / n * 1e6)
-    return float(np.median(runs))
 
 
 def main() -> None:
@@ -68,8 +56,8 @@ def main() -> None:
     x[0, 6] = 1.0
     u = np.array([[veh.hover_thrust_N, 0.0, 0.0, 0.0]])
     obs = np.zeros((1, len(policy.in_mean)), dtype=np.float32)
-    rk4_us = per_call_us(lambda: quad.rk4_numpy(x, u, 0.005, veh), 500)
-    net_us = per_call_us(lambda: policy(obs), 2000)
+    rk4_us = float(np.median(latency(lambda x: quad.rk4_numpy(x, u, 0.005, veh), x, 2000)))
+    net_us = float(np.median(latency(policy, obs, 2000)))
     n_pred = round(P.tracking.delay_s / P.sim.control_period_s) if P.tracking.predict_delay else 0
     result = {
         "machine": machine(),
