@@ -47,6 +47,7 @@ def main() -> None:
     policy, ck = load_policy(args.model)
     delay_s = float(ck["meta"].get("delay_s", 0.0))
     track = load_track(args.track)
+    # A wide fence: the nets regenerated so far overshoot track7's waypoint 2 past the room.
     settings = settings_from(strategy=args.strategy, geofence_margin_m=1.5, max_time_s=20.0)
     cfg = SitlConfig(latency_s=delay_s, start=tuple(track.start))
     out, _ = fly_lockstep(settings, policy, veh, track, P.sim, cfg, delay_s=delay_s, params=P)
@@ -58,6 +59,7 @@ def main() -> None:
     obs = np.zeros((1, len(policy.in_mean)), dtype=np.float32)
     rk4_us = float(np.median(latency(lambda x: quad.rk4_numpy(x, u, 0.005, veh), x, 2000)))
     net_us = float(np.median(latency(policy, obs, 2000)))
+    # TrackingController.predict: n_pred past commands, 2 RK4 substeps each.
     n_pred = round(P.tracking.delay_s / P.sim.control_period_s) if P.tracking.predict_delay else 0
     result = {
         "machine": machine(),
