@@ -34,6 +34,12 @@ VEH = P.vehicle.to_vehicle()
 START, WP1, WP2 = np.array([-1.0, 0.0, 1.0]), np.array([0.5, 0.8, 1.4]), np.array([1.5, -0.5, 1.0])
 TASK = Track(START, WP1[None], WP2)
 FAST = {"failsafe_stream_s": 0.3, "connect_timeout_s": 3.0}
+#: Wall-clock flights compared with the simulator run the simulated clock at half speed
+#: (both ends), so each 10 ms tick has 20 ms of wall time: the vehicle shares this
+#: interpreter (and the GIL) with the loop, and a loaded 2-core CI machine otherwise falls
+#: behind the 100 Hz schedule (late ticks, not a deploy fault, change the flight). Whether
+#: a machine keeps up at full speed is measured by benchmarks/deploy_tick.py, not asserted.
+WALL_CLOCK = {"time_scale": 0.5}
 
 
 def hover_policy(x: np.ndarray) -> np.ndarray:
@@ -100,7 +106,8 @@ def fly(
 ) -> tuple[FlightOutcome, SitlVehicle]:
     """Fly ``track`` on a SITL vehicle over UDP loopback; returns (outcome, vehicle).
 
-    ``lockstep``: both ends on one :class:`LockstepClock` (simulated time, no jitter).
+    ``lockstep``: both ends on one :class:`LockstepClock` (simulated time, no jitter); else
+    the vehicle runs at the settings' ``time_scale`` too.
     """
     s = settings or settings_from({**FAST, **overrides})
     cfg = sitl_cfg or SitlConfig()
@@ -110,7 +117,7 @@ def fly(
         return fly_lockstep(s, policy, VEH, track, P.sim, replace(cfg, start=start), **kw)
     port = free_port()
     conn = open_link(f"udpin:127.0.0.1:{port}", s.system_id, s.component_id)  # bind first
-    cfg = replace(cfg, url=f"udpout:127.0.0.1:{port}", start=start)
+    cfg = replace(cfg, url=f"udpout:127.0.0.1:{port}", start=start, time_scale=s.time_scale)
     with sitl_running(cfg) as sitl:
         out = Deployment(s, policy, VEH, track, conn=conn, **kw).run()
     conn.close()
@@ -468,7 +475,7 @@ def test_two_waypoint_flight_with_the_trained_net() -> None:
             f"the trained net does not hold the hover at wp2 in paperlib.sim either (it "
             f"drifts {drift:.2f} m away after arriving): a net issue, not a deploy one"
         )
-    out, _ = fly(policy, max_time_s=10.0, params=P)
+    out, _ = fly(policy, max_time_s=10.0, params=P, **WALL_CLOCK)
     _print("trained e2e", out.summary)
     assert out.reason is EndReason.COMPLETED, out.message
     assert abs(out.summary["waypoint_error_m"][0] - ref.wp1_err_m[0]) < 0.15
@@ -494,7 +501,7 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
     assert np.isfinite(ref.tf_s) and len(tc.records) == 1
     fence = {"geofence_min_m": (-1.0, -2.0, 0.0), "geofence_max_m": (7.0, 2.0, 2.0)}
     track = Track(start, wps[:-1], wps[-1])
-    for lockstep, atol in ((False, 0.1), (True, 1e-6)):  # real time, then lockstep
+    for lockstep, atol in ((False, 0.1), (True, 1e-6)):  # wall clock, then lockstep
         errs = check_transition_flight(policy, track, ref.errors_m, lockstep, atol, **fence)
         assert errs.max() < 0.3
 
@@ -509,7 +516,7 @@ def check_transition_flight(policy, track, ref_errors, lockstep, atol, **setting
         params=P,
         strategy="transition",
         lockstep=lockstep,
-        **settings,
+        **(settings if lockstep else {**settings, **WALL_CLOCK}),
     )
     _print(f"transition lockstep={lockstep}", out.summary)
     assert out.reason is EndReason.COMPLETED, out.message
