@@ -10,6 +10,7 @@ import contextlib
 import json
 import socket
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -552,6 +553,20 @@ def test_lockstep_clock_runs_one_thread_at_a_time_in_time_then_rank_order() -> N
         clock.sleep_until(1.0)
 
 
+def test_a_controller_slower_than_the_period_is_reported_behind_schedule(caplog) -> None:
+    def slow_policy(x: np.ndarray) -> np.ndarray:  # 25 ms: every tick starts late
+        time.sleep(0.025)
+        return hover_policy(x)
+
+    with caplog.at_level("WARNING", logger="paperlib.deploy.runner"):
+        out, sitl = fly(slow_policy, max_time_s=1.0)
+    s = out.summary
+    assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
+    assert s["overruns"] > 0.8 * s["n_ticks"] and s["loop_rate_hz"] < 45
+    assert s["behind_schedule"].startswith("the loop fell behind its 100 Hz schedule")
+    assert s["behind_schedule"] in caplog.text
+
+
 def test_lockstep_flights_are_repeatable() -> None:
     """Two lockstep flights give the same flight log, bit for bit (wall-clock compute aside)."""
     logs = []
@@ -559,6 +574,7 @@ def test_lockstep_flights_are_repeatable() -> None:
         out, sitl = fly(hover_policy, lockstep=True, max_time_s=1.0)
         assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
         assert out.summary["jitter_std_s"] < 1e-9  # simulated time: no tick is late
+        assert out.summary["behind_schedule"] is None
         logs.append(out.log.drop(columns=["compute_s"]))
     pd.testing.assert_frame_equal(*logs)
 

@@ -129,4 +129,6 @@ def main(argv: list[str] | None = None) -> int:
             f"loop {s['loop_rate_hz']:.1f} Hz, jitter std {s['jitter_std_s'] * 1e3:.2f} ms, "
             f"p99 {s['jitter_p99_s'] * 1e3:.2f} ms; log {args.log}"
         )
+    if s.get("behind_schedule"):
+        print(f"warning: {s['behind_schedule']}")
     return out.exit_code

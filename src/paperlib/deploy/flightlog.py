@@ -71,6 +71,28 @@ def loop_timing(df: pd.DataFrame, period_s: float) -> dict[str, float]:
     return out
 
 
+LATE_SHARE = 0.05  #: more late ticks than this share of the flight: the loop fell behind
+
+
+def behind_schedule(timing: dict[str, float]) -> str | None:
+    """Why the loop fell behind its rate (more than :data:`LATE_SHARE` of the ``fly``
+    ticks over 1.5 periods apart), from :func:`loop_timing`'s output; None if it kept up.
+
+    Late ticks send each command late and fly a different flight from the simulator's.
+    """
+    n, late = timing.get("n_ticks", 0), timing.get("overruns", 0)
+    if n < 3 or late <= LATE_SHARE * n:
+        return None
+    period = timing["period_target_s"]
+    return (
+        f"the loop fell behind its {1 / period:.0f} Hz schedule: {late} of {n} ticks late, "
+        f"{timing.get('loop_rate_hz', float('nan')):.0f} Hz achieved, controller compute "
+        f"mean {timing.get('compute_mean_s', float('nan')) * 1e3:.1f} ms of the "
+        f"{period * 1e3:.0f} ms period (time one tick with benchmarks/deploy_tick.py; "
+        f"keep other load off this computer)"
+    )
+
+
 def waypoint_errors(df: pd.DataFrame, points: np.ndarray) -> list[float]:
     """Closest approach (m) of the logged ``fly`` path to each point (interpolated)."""
     fly = df[(df["phase"] == "fly") & np.isfinite(df["px"])] if len(df) else df

@@ -41,6 +41,7 @@ from paperlib.deploy.flightlog import (
     CMD_COLS,
     STATE_COLS,
     FlightLog,
+    behind_schedule,
     loop_timing,
     waypoint_errors,
     write_log,
@@ -559,6 +560,9 @@ class Deployment:
         }
         if len(df):
             out.update(loop_timing(df, self.s.period_s))
+            out["behind_schedule"] = behind_schedule(out)
+            if out["behind_schedule"]:
+                log.warning("%s", out["behind_schedule"])
             errs = waypoint_errors(df, self.track.points)
             out["waypoint_error_m"] = errs
             fly = df[df["phase"] == "fly"]
