@@ -252,3 +252,56 @@ def test_every_stage_depends_on_all_the_code_its_notebook_runs() -> None:
         if gaps:
             missing[name] = gaps
     assert missing == {}, f"stages run code that dvc.yaml does not list as a dependency: {missing}"
+
+
+PROBE = """
+import json, numpy, scipy.linalg, threadpoolctl, torch
+blas = sorted({(i["architecture"], i["num_threads"]) for i in threadpoolctl.threadpool_info()
+               if i["internal_api"] == "openblas"})
+print(json.dumps({"blas": blas, "torch": torch.backends.cpu.get_cpu_capability(),
+                  "avx512": numpy._core._multiarray_umath.__cpu_features__["X86_V4"]}))
+"""
+
+
+def test_pins_apply_only_with_avx2_and_fma(tmp_path) -> None:
+    from paperlib.numerics import pins_apply
+
+    (tmp_path / "a").write_text("flags\t\t: fpu sse4_2 avx fma avx2 bmi2\n")
+    (tmp_path / "b").write_text("flags\t\t: fpu sse4_2 avx\n")
+    (tmp_path / "c").write_text("flags\t\t: fpu avx2\n")
+    assert pins_apply(tmp_path / "a")
+    assert not pins_apply(tmp_path / "b") and not pins_apply(tmp_path / "c")
+    assert not pins_apply(tmp_path / "missing")
+
+
+def test_the_pipeline_kernel_runs_the_pinned_numerical_paths() -> None:
+    """The kernel papermill starts (by name, as dvc.yaml does) carries the pins of
+    paperlib.numerics and every library in it honours them: OpenBLAS (NumPy's and
+    SciPy's) on its Haswell kernel with one thread, torch on AVX2, NumPy without AVX-512."""
+    from jupyter_client.kernelspec import KernelSpecManager
+    from jupyter_client.manager import start_new_kernel
+
+    from paperlib.numerics import PINS, pins_apply
+
+    spec = KernelSpecManager().get_kernel_spec("python3")
+    if not pins_apply():
+        assert not set(PINS) & set(spec.env), "pins set on a CPU without AVX2+FMA"
+        pytest.skip("no AVX2+FMA: the kernel has no pins")
+    assert {k: spec.env.get(k) for k in PINS} == PINS
+    km, kc = start_new_kernel(kernel_name="python3")
+    out: list[str] = []
+    try:
+        kc.execute_interactive(
+            PROBE,
+            timeout=120,
+            output_hook=lambda m: (
+                out.append(m["content"].get("text", "")) if m["msg_type"] == "stream" else None
+            ),
+        )
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
+    info = json.loads("".join(out))
+    assert info["blas"] == [["Haswell", 1]]
+    assert info["torch"] == "AVX2"
+    assert info["avx512"] is False
