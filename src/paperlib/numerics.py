@@ -4,10 +4,10 @@ Float sums depend on the code path each library picks for the CPU at hand (OpenB
 kernel and thread split, MKL's and ATen's SIMD width, NumPy's AVX-512 loops). A flown
 trajectory amplifies a last-bit difference, so DAgger relabels other states and trains
 another net (README: Reproducibility). On x86-64 with AVX2 and FMA, :data:`PINS` tells
-every library to take its AVX2 path and OpenBLAS one thread, so such CPUs compute the
-same numbers. The pins are environment variables read when each library loads, so they
-live in the kernel spec that papermill starts (``make env`` runs
-``python -m paperlib.numerics``), not in the code.
+every library to take its AVX2 path and OpenBLAS one thread, so that such CPUs compute
+the same numbers (checked on one CPU so far: README). The pins are environment
+variables read when each library loads, so they live in the kernel spec that papermill
+starts (``make env`` runs ``python -m paperlib.numerics``), not in the code.
 """
 
 from __future__ import annotations
