@@ -6,10 +6,11 @@ Each setting runs in a fresh interpreter (the variables are read when the librar
 load): (a) DAgger's round-0 flights, the behaviour-cloned net of ``models_bc/`` flown on
 the ``dagger`` tasks (``paperlib.dagger.stage.fly``, what the stage flies first),
 (b) that net's NumPy forward pass on 1000 random inputs (one sim_compare batch), and
-(c) 30 epochs of Adam on a net of the WN&CNet's shape and random data (torch, one
-thread). For each it reports the mean flown wp1 error to all digits and SHA-256 prefixes
-of the flown states, of the net's outputs and of the trained weights. Settings: this
-machine's defaults, the kernel pins of ``paperlib.numerics``, and one change at a time.
+(c) 30 epochs of Adam on a fresh ``WNCNet`` of the pipeline's architecture and random
+data (torch, one thread). For each it reports the mean flown wp1 error to all digits and
+SHA-256 prefixes of the flown states, of the net's outputs and of the trained weights.
+Settings: this machine's defaults, the kernel pins of ``paperlib.numerics``, and one
+change at a time.
 Writes ``results/metrics/numerics.json``. Needs ``models_bc/`` and ``data/cpc_dataset``
 (``dvc repro train``); about 5 minutes here.
 """
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import itertools
 import json
 import os
 import subprocess
@@ -53,6 +53,7 @@ def child(root: Path) -> dict:
     from paperlib import config
     from paperlib.dagger.stage import _tasks, fly
     from paperlib.policy.export import NumpyPolicy
+    from paperlib.policy.network import WNCNet
     from paperlib.policy.train import load_checkpoint
 
     P = config.load(root / "params.yaml")
@@ -64,18 +65,15 @@ def child(root: Path) -> dict:
 
     torch.manual_seed(0)
     torch.set_num_threads(1)
-    n_in, hidden = model.cfg.n_in, list(model.cfg.hidden)
-    X, Y = torch.randn(4096, n_in), torch.randn(4096, 4)
-    widths = [n_in, *hidden]
-    layers: list[torch.nn.Module] = []
-    for a, b in itertools.pairwise(widths):
-        layers += [torch.nn.Linear(a, b), torch.nn.Softplus()]
-    net = torch.nn.Sequential(*layers, torch.nn.Linear(widths[-1], 4))
+    net = WNCNet(model.cfg)  # a fresh net of the pipeline's architecture
+    X, Y = torch.randn(4096, model.cfg.n_in), torch.randn(4096, 4)
     opt = torch.optim.Adam(net.parameters(), 1e-3)
     for _ in range(30):
         for b in range(0, len(X), 512):
             opt.zero_grad()
-            loss = torch.nn.functional.mse_loss(net(X[b : b + 512]), Y[b : b + 512])
+            loss = torch.nn.functional.mse_loss(
+                net.forward_normalised(X[b : b + 512]), Y[b : b + 512]
+            )
             loss.backward()
             opt.step()
     weights = torch.cat([p.detach().flatten() for p in net.parameters()]).numpy()
