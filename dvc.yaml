@@ -5,12 +5,16 @@ stages:
       -p params_path params.yaml -p data_dir data/cpc_dataset -p results_dir results
     deps:
       - notebooks/01_cpc_dataset.ipynb
-      - src/paperlib/dataset
-      - src/paperlib/planning
-      - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/dataset
+      - src/paperlib/planning/__init__.py
+      - src/paperlib/planning/multiphase.py
+      - src/paperlib/planning/problem.py
+      - src/paperlib/planning/trajectory.py
+      - src/paperlib/planning/transcription.py
       - src/paperlib/policy/__init__.py
       - src/paperlib/policy/layout.py
+      - src/paperlib/quad.py
     params:
       - seed
       - d_tol_m
@@ -42,10 +46,15 @@ stages:
     deps:
       - notebooks/02_train.ipynb
       - data/cpc_dataset
-      - src/paperlib/policy
       - src/paperlib/config.py
-      - src/paperlib/dataset
-      - src/paperlib/planning
+      - src/paperlib/dataset/headings.py
+      - src/paperlib/dataset/pairs.py
+      - src/paperlib/dataset/store.py
+      - src/paperlib/dataset/tasks.py
+      - src/paperlib/planning/__init__.py
+      - src/paperlib/planning/problem.py
+      - src/paperlib/planning/trajectory.py
+      - src/paperlib/policy
       - src/paperlib/quad.py
     params:
       - seed
@@ -73,16 +82,30 @@ stages:
       - notebooks/03_dagger.ipynb
       - models_bc
       - data/cpc_dataset
-      - src/paperlib/dagger
-      - src/paperlib/policy
-      - src/paperlib/dataset
-      - src/paperlib/planning
-      - src/paperlib/evaluation
-      - src/paperlib/control
-      - src/paperlib/minco
-      - src/paperlib/sim.py
-      - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/control/hold.py
+      - src/paperlib/control/tracking.py
+      - src/paperlib/control/wncnet.py
+      - src/paperlib/dagger
+      - src/paperlib/dataset/__init__.py
+      - src/paperlib/dataset/generate.py
+      - src/paperlib/dataset/headings.py
+      - src/paperlib/dataset/pairs.py
+      - src/paperlib/dataset/store.py
+      - src/paperlib/dataset/tasks.py
+      - src/paperlib/evaluation/metrics.py
+      - src/paperlib/evaluation/sim_compare.py
+      - src/paperlib/evaluation/tracks.py
+      - src/paperlib/minco/flatness.py
+      - src/paperlib/minco/minco.py
+      - src/paperlib/planning/__init__.py
+      - src/paperlib/planning/multiphase.py
+      - src/paperlib/planning/problem.py
+      - src/paperlib/planning/trajectory.py
+      - src/paperlib/planning/transcription.py
+      - src/paperlib/policy
+      - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - seed
       - d_tol_m
@@ -118,15 +141,29 @@ stages:
     deps:
       - notebooks/04_sim_compare.ipynb
       - models
-      - src/paperlib/evaluation
-      - src/paperlib/dataset
-      - src/paperlib/planning
-      - src/paperlib/control
-      - src/paperlib/minco
-      - src/paperlib/sim.py
-      - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/control/hold.py
+      - src/paperlib/control/tracking.py
+      - src/paperlib/control/wncnet.py
+      - src/paperlib/dataset/__init__.py
+      - src/paperlib/dataset/generate.py
+      - src/paperlib/dataset/headings.py
+      - src/paperlib/dataset/pairs.py
+      - src/paperlib/dataset/store.py
+      - src/paperlib/dataset/tasks.py
+      - src/paperlib/evaluation/metrics.py
+      - src/paperlib/evaluation/sim_compare.py
+      - src/paperlib/evaluation/tracks.py
+      - src/paperlib/minco/flatness.py
+      - src/paperlib/minco/minco.py
+      - src/paperlib/planning/__init__.py
+      - src/paperlib/planning/multiphase.py
+      - src/paperlib/planning/problem.py
+      - src/paperlib/planning/trajectory.py
+      - src/paperlib/planning/transcription.py
       - src/paperlib/policy
+      - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - seed
       - d_tol_m
@@ -162,15 +199,29 @@ stages:
     deps:
       - notebooks/05_delay_sweep.ipynb
       - models
-      - src/paperlib/evaluation
-      - src/paperlib/planning
-      - src/paperlib/control
-      - src/paperlib/minco
-      - src/paperlib/sim.py
-      - src/paperlib/quad.py
       - src/paperlib/config.py
-      - src/paperlib/dataset
+      - src/paperlib/control/hold.py
+      - src/paperlib/control/tracking.py
+      - src/paperlib/control/wncnet.py
+      - src/paperlib/dataset/__init__.py
+      - src/paperlib/dataset/generate.py
+      - src/paperlib/dataset/headings.py
+      - src/paperlib/dataset/pairs.py
+      - src/paperlib/dataset/store.py
+      - src/paperlib/dataset/tasks.py
+      - src/paperlib/evaluation/metrics.py
+      - src/paperlib/evaluation/sim_compare.py
+      - src/paperlib/evaluation/tracks.py
+      - src/paperlib/minco/flatness.py
+      - src/paperlib/minco/minco.py
+      - src/paperlib/planning/__init__.py
+      - src/paperlib/planning/multiphase.py
+      - src/paperlib/planning/problem.py
+      - src/paperlib/planning/trajectory.py
+      - src/paperlib/planning/transcription.py
       - src/paperlib/policy
+      - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - d_tol_m
       - vehicle
@@ -199,15 +250,27 @@ stages:
     deps:
       - notebooks/06_multi_waypoint.ipynb
       - models
-      - src/paperlib/evaluation
-      - src/paperlib/control
+      - src/paperlib/config.py
+      - src/paperlib/control/hold.py
+      - src/paperlib/control/moving.py
+      - src/paperlib/control/tracking.py
+      - src/paperlib/control/transition.py
+      - src/paperlib/control/wncnet.py
+      - src/paperlib/dataset/__init__.py
+      - src/paperlib/dataset/generate.py
+      - src/paperlib/dataset/headings.py
+      - src/paperlib/dataset/pairs.py
+      - src/paperlib/dataset/store.py
+      - src/paperlib/dataset/tasks.py
+      - src/paperlib/evaluation/metrics.py
+      - src/paperlib/evaluation/multi_waypoint.py
+      - src/paperlib/evaluation/sim_compare.py
+      - src/paperlib/evaluation/tracks.py
       - src/paperlib/minco
       - src/paperlib/planning
-      - src/paperlib/sim.py
-      - src/paperlib/quad.py
-      - src/paperlib/config.py
-      - src/paperlib/dataset
       - src/paperlib/policy
+      - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - d_tol_m
       - vehicle
@@ -239,16 +302,32 @@ stages:
       -p params_path params.yaml -p heading_dir data/heading -p results_dir results
     deps:
       - notebooks/07_heading.ipynb
-      - src/paperlib/dagger
-      - src/paperlib/dataset
-      - src/paperlib/planning
-      - src/paperlib/policy
-      - src/paperlib/evaluation
-      - src/paperlib/control
-      - src/paperlib/minco
-      - src/paperlib/sim.py
-      - src/paperlib/quad.py
       - src/paperlib/config.py
+      - src/paperlib/control/hold.py
+      - src/paperlib/control/tracking.py
+      - src/paperlib/control/wncnet.py
+      - src/paperlib/dagger/relabel.py
+      - src/paperlib/dagger/stage.py
+      - src/paperlib/dataset/__init__.py
+      - src/paperlib/dataset/generate.py
+      - src/paperlib/dataset/headings.py
+      - src/paperlib/dataset/pairs.py
+      - src/paperlib/dataset/store.py
+      - src/paperlib/dataset/tasks.py
+      - src/paperlib/evaluation/heading.py
+      - src/paperlib/evaluation/metrics.py
+      - src/paperlib/evaluation/sim_compare.py
+      - src/paperlib/evaluation/tracks.py
+      - src/paperlib/minco/flatness.py
+      - src/paperlib/minco/minco.py
+      - src/paperlib/planning/__init__.py
+      - src/paperlib/planning/multiphase.py
+      - src/paperlib/planning/problem.py
+      - src/paperlib/planning/trajectory.py
+      - src/paperlib/planning/transcription.py
+      - src/paperlib/policy
+      - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - seed
       - d_tol_m

@@ -202,20 +202,20 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
 
 
 # ------------------------------------------------------------------ stage dependencies
-def _paperlib_imports(source: str, here: str = "") -> set[str]:
-    """Dotted ``paperlib`` modules imported by ``source`` (``from a import b``: a and a.b)."""
+def _imports(source: str, here: str = "") -> list[tuple[str, list[str]]]:
+    """``(module, names)`` of each ``paperlib`` import in ``source`` (``import a.b``: no names)."""
     import ast
 
-    out: set[str] = set()
+    out = []
     for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names if a.name.split(".")[0] == "paperlib"}
+            out += [(a.name, []) for a in node.names if a.name.split(".")[0] == "paperlib"]
         elif isinstance(node, ast.ImportFrom) and node.module:
             mod = node.module
             if node.level:  # relative import inside the package
                 mod = ".".join([*here.split(".")[: -node.level], mod])
             if mod.split(".")[0] == "paperlib":
-                out |= {mod} | {f"{mod}.{a.name}" for a in node.names}
+                out.append((mod, [a.name for a in node.names]))
     return out
 
 
@@ -227,31 +227,65 @@ def _module_file(mod: str) -> Path | None:
     return None  # a name imported from a module, not a module
 
 
-def test_every_stage_depends_on_all_the_code_its_notebook_runs() -> None:
-    """dvc.yaml lists each module a stage imports (transitively), so edits rerun it."""
+def _defining_files(mod: str, names: list[str]) -> set[Path]:
+    """Files whose code ``from mod import names`` (or ``import mod``) brings in.
+
+    A submodule is its own file; a name re-exported by a package's ``__init__`` is the
+    ``__init__`` and the file that defines it. The other re-exports of that ``__init__``,
+    which Python also executes, define nothing the importer uses and are not counted.
+    """
+    f = _module_file(mod)
+    if f is None:
+        return set()
+    if not names:
+        return {f}
+    out: set[Path] = set()
+    reexports = {}
+    if f.name == "__init__.py":
+        for m, ns in _imports(f.read_text(), mod + ".__init__"):
+            reexports |= {n: m for n in ns}
+    for n in names:
+        sub = _module_file(f"{mod}.{n}")
+        if sub is not None:
+            out.add(sub)
+        elif n in reexports:
+            out |= {f} | _defining_files(reexports[n], [n])
+        else:
+            out.add(f)
+    return out
+
+
+def stage_code(notebook: str) -> list[str]:
+    """The ``src/`` files (repo-relative) whose code a stage's notebook runs, transitively."""
+    cells = nbformat.read(ROOT / notebook, as_version=4).cells
+    todo = [i for c in cells if c.cell_type == "code" for i in _imports(c.source)]
+    seen: set[Path] = set()
+    while todo:
+        for f in _defining_files(*todo.pop()) - seen:
+            seen.add(f)
+            here = ".".join(f.relative_to(ROOT / "src").with_suffix("").parts)
+            todo += _imports(f.read_text(), here)
+    return sorted(str(f.relative_to(ROOT)) for f in seen)
+
+
+def test_every_stage_depends_on_exactly_the_code_its_notebook_runs() -> None:
+    """dvc.yaml lists each module a stage runs (transitively), so edits rerun it, and no
+    other, so edits elsewhere (the transition, the deploy script) leave it alone."""
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
     missing: dict[str, list[str]] = {}
+    extra: dict[str, list[str]] = {}
     for name, stage in stages.items():
         deps = [d for d in stage["deps"] if d.startswith("src/")]
         nb = next(d for d in stage["deps"] if d.endswith(".ipynb"))
-        cells = nbformat.read(ROOT / nb, as_version=4).cells
-        todo = set().union(*(_paperlib_imports(c.source) for c in cells if c.cell_type == "code"))
-        seen: set[Path] = set()
-        while todo:
-            mod = todo.pop()
-            parts = mod.split(".")
-            for k in range(2, len(parts) + 1):  # importing a.b.c runs a.b/__init__ too
-                f = _module_file(".".join(parts[:k]))
-                if f is None or f in seen:
-                    continue
-                seen.add(f)
-                here = ".".join(parts[:k]) + (".__init__" if f.name == "__init__.py" else "")
-                todo |= _paperlib_imports(f.read_text(), here)
-        rel = sorted(str(f.relative_to(ROOT)) for f in seen)
-        gaps = [f for f in rel if not any(f == d or f.startswith(d + "/") for d in deps)]
+        code = stage_code(nb)
+        gaps = [f for f in code if not any(f == d or f.startswith(d + "/") for d in deps)]
         if gaps:
             missing[name] = gaps
+        unused = [d for d in deps if not any(f == d or f.startswith(d + "/") for f in code)]
+        if unused:
+            extra[name] = unused
     assert missing == {}, f"stages run code that dvc.yaml does not list as a dependency: {missing}"
+    assert extra == {}, f"dvc.yaml lists code a stage never runs: {extra}"
 
 
 PROBE = """
