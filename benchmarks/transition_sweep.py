@@ -1,0 +1,98 @@
+"""The transition thresholds against the trained net: track7 and the flower per setting.
+
+    python benchmarks/transition_sweep.py [--model models] [--no-flower]
+
+The transition's entry and exit thresholds (``transition`` in params.yaml) are tuned to a
+net: where it brakes before a waypoint decides whether the MINCO segment still has room
+to pass it. For every combination of ``--pass-radius``, ``--v-in`` and ``--v-out`` (the
+rest of params.yaml as it is) this flies paper Table II's track with
+:func:`paperlib.evaluation.multi_waypoint.fly_transition` (the stage's own flight, terminal
+hold included) and records t_f, E_max, the waypoint errors, the entry speeds and T_p; for
+the settings that pass every track7 waypoint within ``multi_waypoint.pass_check_m`` it
+also flies the 22-waypoint flower (the check the thresholds are not chosen on). Writes
+``results/metrics/transition_sweep.json``; the row of the params.yaml setting is marked
+``default``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import itertools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from paperlib import config
+from paperlib.evaluation.multi_waypoint import fly_transition, run_flower
+from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.tracks import track7_task
+from paperlib.policy.stage import CHECKPOINT
+from planner import machine
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=str(ROOT / "models"), help="model directory")
+    ap.add_argument("--params", default=str(ROOT / "params.yaml"))
+    ap.add_argument("--pass-radius", type=float, nargs="+", default=[0.5, 0.75, 1.0, 1.25])
+    ap.add_argument("--v-in", type=float, nargs="+", default=[4.0, 6.0, 8.0])
+    ap.add_argument("--v-out", type=float, nargs="+", default=[3.5, 5.0])
+    ap.add_argument("--no-flower", action="store_true", help="track7 only")
+    ap.add_argument("--out", default=str(ROOT / "results/metrics/transition_sweep.json"))
+    a = ap.parse_args()
+    P = config.load(a.params)
+    policy, ck = load_policy(a.model)
+    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    mw, tp0 = P.multi_waypoint, P.transition
+    task = track7_task()
+    rows = []
+    grid = list(itertools.product(a.pass_radius, a.v_in, a.v_out))
+    for r, v_in, v_out in grid:
+        tr = tp0.model_copy(update={"pass_radius_m": r, "v_in_m_s": v_in, "v_out_m_s": v_out})
+        Pk = P.model_copy(update={"transition": tr})
+        t0 = time.perf_counter()
+        f, tc = fly_transition(policy, task, Pk, sp, mw.t_max_s)
+        row = {
+            "pass_radius_m": r,
+            "v_in_m_s": v_in,
+            "v_out_m_s": v_out,
+            "default": (r, v_in, v_out) == (tp0.pass_radius_m, tp0.v_in_m_s, tp0.v_out_m_s),
+            "track7_tf_s": float(f.tf_s) if np.isfinite(f.tf_s) else None,
+            "track7_emax_m": f.emax_m,
+            "track7_errors_m": f.errors_m.round(4).tolist(),
+            "track7_all_within": bool(np.all(f.errors_m <= mw.pass_check_m)),
+            "track7_entry_speeds_m_s": [round(x.v_in, 2) for x in tc.records],
+            "track7_tp_ms": (tc.tp_s * 1e3).round(2).tolist(),
+        }
+        if row["track7_all_within"] and not a.no_flower:
+            _, fm = run_flower(policy, Pk, sp, mw.pass_check_m)
+            keys = ("flower_completed", "flower_emax_m", "flower_tf_s", "flower_min_speed_m_s")
+            row |= {k: fm[k] for k in keys}
+        row["wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+        line = (
+            f"r={r:.2f} v_in={v_in:.1f} v_out={v_out:.1f}: track7 t_f={row['track7_tf_s']} "
+            f"E_max={row['track7_emax_m']:.3f} entries {row['track7_entry_speeds_m_s']}"
+        )
+        if "flower_emax_m" in row:
+            line += f" flower E_max={row['flower_emax_m']:.3f} done={row['flower_completed']}"
+        print(line, flush=True)
+    out = {
+        "model": Path(a.model).name,
+        "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
+        "pass_check_m": mw.pass_check_m,
+        "rows": rows,
+        "machine": machine(),
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
