@@ -374,3 +374,24 @@ def test_fingerprint_covers_the_code_of_the_planner_it_runs() -> None:
     code = {f.resolve() for f in seen if f.name not in ("config.py", "__init__.py")}
     assert code <= hashed, sorted(str(f) for f in code - hashed)
     assert (src / "planning" / "cpc.py").resolve() not in hashed  # the dataset never runs CPC
+
+
+def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their_own() -> None:
+    """The held-out plans (free-heading and heading) pass wp1 within ``d_tol_m``, the
+    training plans within their own tighter tolerance: a net's margin never makes its
+    benchmark slower."""
+    from paperlib.evaluation.heading import eval_params, heading_params
+    from paperlib.evaluation.sim_compare import benchmark_params
+
+    P0 = config.load(ROOT / "params.yaml")
+    P = P0.model_copy(
+        update={
+            "dataset": P0.dataset.model_copy(update={"d_tol_m": 0.07}),
+            "heading": P0.heading.model_copy(update={"d_tol_m": 0.09}),
+        }
+    )
+    assert benchmark_params(P).dataset.d_tol_m == P.d_tol_m
+    assert eval_params(P).dataset.d_tol_m == P.d_tol_m
+    assert heading_params(P).dataset.d_tol_m == 0.09
+    assert eval_params(P).dataset.heading_range_deg == P.heading.heading_range_deg
+    assert eval_params(P).seed == P.heading.task_seed != P.seed

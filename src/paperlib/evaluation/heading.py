@@ -63,9 +63,13 @@ def dagger_params(P: Params) -> Params:
 
 
 def eval_params(P: Params) -> Params:
-    """:func:`heading_params` with the held-out seed and count (same generator)."""
+    """:func:`heading_params` with the held-out seed and count (same generator).
+
+    The held-out plans pass wp1 within the task's tolerance ``d_tol_m``, not the
+    (possibly tighter) ``heading.d_tol_m`` of the training plans.
+    """
     Ph = heading_params(P)
-    ds = Ph.dataset.model_copy(update={"n_tasks": P.heading.eval_n_tasks})
+    ds = Ph.dataset.model_copy(update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m})
     return Ph.model_copy(update={"seed": P.heading.task_seed, "dataset": ds})
 
 
