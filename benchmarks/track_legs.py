@@ -19,6 +19,7 @@ how far the net gets from ``W_{a+1}`` after that (its overshoot; the plan's stay
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
 from paperlib.evaluation.tracks import flower_task, track7_task
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.stage import CHECKPOINT
 from planner import machine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,7 +98,14 @@ def main() -> None:
         )
         print(json.dumps(rows[-1]))
     out = Path(a.out or ROOT / "results" / "metrics" / f"{a.task}_legs.json")
-    doc = {"task": a.task, "model": a.model, "legs": rows, "machine": machine()}
+    model_sha256 = hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest()
+    doc = {
+        "task": a.task,
+        "model": Path(a.model).name,
+        "model_sha256": model_sha256,
+        "legs": rows,
+        "machine": machine(),
+    }
     out.write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out}")
 
