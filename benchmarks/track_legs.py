@@ -46,7 +46,7 @@ def legs(tc: TransitionController, start: np.ndarray) -> list[tuple[int, np.ndar
     return first + [(j + 1, tc.exits[j].hover_at) for j in tc.via_points]
 
 
-def braking(t: np.ndarray, x: np.ndarray, wp2: np.ndarray, near_m: float = 1.0) -> tuple:
+def braking(x: np.ndarray, wp2: np.ndarray, near_m: float = 1.0) -> tuple[float, float]:
     """Speed where ``x`` (N, 13) first comes within ``near_m`` of ``wp2``, and the farthest
     it gets from ``wp2`` after that (NaN, NaN if it never comes that close)."""
     d = np.linalg.norm(x[:, quad.P] - wp2, axis=1)
@@ -78,10 +78,12 @@ def main() -> None:
         wp1, wp2 = task.waypoints[i], task.waypoints[i + 1]
         traj = planner.plan(Task(start, np.stack([wp1, wp2])))
         cpc = planned_metrics(traj, veh, sp.arrival_radius_m)
-        ts, xs, _ = traj.resample(sp.control_period_s, veh)
-        res, net, _ = fly_two_waypoint(policy, start, wp1, wp2, veh, sp, 8.0, P.hold.check_s)
-        v_cpc, _ = braking(ts, xs, wp2)
-        v_net, far = braking(res.t, res.x[0], wp2)
+        _, xs, _ = traj.resample(sp.control_period_s, veh)
+        res, net, _ = fly_two_waypoint(
+            policy, start, wp1, wp2, veh, sp, P.sim_compare.t_max_s, P.hold.check_s
+        )
+        v_cpc, _ = braking(xs, wp2)
+        v_net, far = braking(res.x[0], wp2)
         rows.append(
             {
                 "pair": [i, i + 1],
