@@ -300,8 +300,11 @@ stages:
     cmd: >-
       papermill notebooks/07_heading.ipynb results/notebooks/07_heading.ipynb -k python3
       -p params_path params.yaml -p heading_dir data/heading -p results_dir results
+      -p free_pairs_dir data/cpc_dataset/pairs -p free_dagger_dir data/dagger
     deps:
       - notebooks/07_heading.ipynb
+      - data/cpc_dataset/pairs
+      - data/dagger
       - src/paperlib/config.py
       - src/paperlib/control/hold.py
       - src/paperlib/control/tracking.py

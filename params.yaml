@@ -143,7 +143,7 @@ multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C,
 
 heading:                        # WN&CNets with heading constraints (paper Sec. III-E, eq. cpc:yaw)
   n_tasks: 2000                 # heading-constrained dataset tasks (same generator, own folder)
-  d_tol_m: 0.2                  # pass tolerance of their plans (the plain net's dataset.d_tol_m does not apply), m
+  d_tol_m: 0.1                  # pass tolerance of their plans: the free-heading dataset's margin (README: Headings), m
   heading_range_deg: 90.0       # desired headings at wp1 and wp2 uniform in +-this, deg
   yaw_rate_max_rad_s: 3.0       # planner's yaw-rate bound for these tasks (the vehicle's), rad/s
   nodes_step: 20                # node counts rounded up to this (fewer solvers to compile)
@@ -161,3 +161,5 @@ heading:                        # WN&CNets with heading constraints (paper Sec. 
   dagger_rounds: 0              # DAgger rounds for the heading net, with the dagger section's settings (0: behaviour cloning only; 2 did not help, README)
   dagger_n_tasks: 250           # heading dataset tasks flown per round (dagger.states_per_task visits each)
   dagger_max_iter: 500          # IPOPT iteration cap of those plans (the dataset's 3000 let a failing plan run 20-80 s)
+  free_pairs: true              # also train on the free-heading net's pairs (cpc_dataset, dagger) with zero heading errors (README)
+  own_pairs_repeat: 2           # with free_pairs: the heading dataset's training pairs enter this many times (weight against the free ones)

@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from paperlib import config, quad
-from paperlib.dagger import Visit, plan_visits, relabel_visits, visited_states
+from paperlib.dagger import Visit, plan_visits, relabel_visits, stored_pairs, visited_states
 from paperlib.dataset.pairs import delay_steps, make_pairs
+from paperlib.dataset.tasks import split_tasks
 from paperlib.evaluation.metrics import path_metrics
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
@@ -124,6 +125,26 @@ def test_plans_are_kept_and_reused_by_fingerprint(optimal: Trajectory, tmp_path)
     assert log["row0"].tolist() == [0, h] and len(xi) == 2 * h
     plan_visits(P, visits[:1], tmp_path, progress=False)  # other visits: other plans
     assert not chunk.exists() and len(list(tmp_path.glob("*/chunk_*.npz"))) == 1
+
+
+def test_stored_pairs_are_the_rounds_pairs_split_by_task(optimal: Trajectory, tmp_path) -> None:
+    """What a finished run left under its work directory: each round's relabelled pairs,
+    those of validation tasks in the validation split (as the stage trained on them)."""
+    is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
+    tr_task, va_task = int(np.flatnonzero(~is_val)[0]), int(np.flatnonzero(is_val)[0])
+    visits = [
+        dataclasses.replace(_visit_on(optimal, 10), task=tr_task),
+        dataclasses.replace(_visit_on(optimal, 40), task=va_task),
+    ]
+    xi, yo, log = plan_visits(P, visits, tmp_path / "round_0", progress=False)
+    Pr = P.model_copy(update={"dagger": P.dagger.model_copy(update={"rounds": 1})})
+    (ti, to), (vi, vo) = stored_pairs(Pr, tmp_path)
+    a, n = log["row0"].to_numpy(), log["n_pairs"].to_numpy()
+    assert np.array_equal(ti, xi[a[0] : a[0] + n[0]]) and np.array_equal(to, yo[: n[0]])
+    assert np.array_equal(vi, xi[a[1] : a[1] + n[1]]) and np.array_equal(vo, yo[a[1] :])
+    Pr2 = P.model_copy(update={"dagger": P.dagger.model_copy(update={"rounds": 2})})
+    with pytest.raises(ValueError, match="round 1 must hold the plans of one set"):
+        stored_pairs(Pr2, tmp_path)
 
 
 def test_fine_tuning_starts_from_the_given_net() -> None:

@@ -395,3 +395,13 @@ def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their
     assert heading_params(P).dataset.d_tol_m == 0.09
     assert eval_params(P).dataset.heading_range_deg == P.heading.heading_range_deg
     assert eval_params(P).seed == P.heading.task_seed != P.seed
+
+
+def test_free_heading_pairs_need_plans_that_keep_their_yaw(tmp_path) -> None:
+    """The free-heading pairs are heading pairs only if their plans never yaw."""
+    from paperlib.evaluation.heading import free_heading_pairs
+
+    P0 = config.load(ROOT / "params.yaml")
+    P = P0.model_copy(update={"planner": P0.planner.model_copy(update={"yaw_rate_max_rad_s": 1.0})})
+    with pytest.raises(ValueError, match="yaw_rate_max_rad_s 0"):
+        free_heading_pairs(P, tmp_path, tmp_path)

@@ -68,6 +68,8 @@ def tiny_run(tmp_path_factory) -> Path:
         "model_dir": str(tmp / "models"),
         "bc_dir": str(tmp / "models_bc"),
         "work_dir": str(tmp / "data" / "dagger"),
+        "free_pairs_dir": str(tmp / "data" / "cpc_dataset" / "pairs"),
+        "free_dagger_dir": str(tmp / "data" / "dagger"),
         "results_dir": str(tmp / "results"),
     }
     for nb in NOTEBOOKS:
@@ -126,6 +128,7 @@ def tiny_run(tmp_path_factory) -> Path:
                 "wp1_heading_err_deg_mean",
                 "wp2_heading_err_deg_mean",
                 "success_rate",
+                "n_extra_train_pairs",
             ],
         ),
         (
@@ -179,12 +182,15 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
         assert (tiny_run / "data" / "heading" / "model" / f).stat().st_size > 0
         assert (tiny_run / "data" / "heading" / "model_dagger" / f).stat().st_size > 0
     hdg = json.loads((res / "metrics" / "heading_dagger.json").read_text())
+    # heading.free_pairs: the free-heading net's pairs (the dataset's and its DAgger
+    # round's, i.e. what that round trained on) and the heading pairs once more
+    assert hd["free_pairs"] and hd["own_pairs_repeat"] == 2
+    assert hd["n_extra_train_pairs"] == r0["train_pairs"] + hd["n_train_pairs"]
+    assert hd["n_free_val_pairs"] == r0["val_pairs"]
     (h0,) = hdg["per_round"]  # the heading net's round: 14-input pairs added to its own
     assert hdg["tasks_flown"] <= 3 and h0["visits"] == 2 * hdg["tasks_flown"]
-    assert (
-        h0["train_pairs"] + h0["val_pairs"]
-        == hd["n_train_pairs"] + hd["n_val_pairs"] + h0["new_pairs"]
-    )
+    own = hd["n_train_pairs"] + hd["n_val_pairs"] + hd["n_extra_train_pairs"]
+    assert h0["train_pairs"] + h0["val_pairs"] == own + hd["n_free_val_pairs"] + h0["new_pairs"]
     assert hd["dagger_rounds"] == 1 and 0 <= hd["bc"]["success_rate"] <= 1
     figs = (
         "cpc_dataset",

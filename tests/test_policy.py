@@ -14,7 +14,7 @@ from paperlib.dataset.pairs import make_pairs
 from paperlib.deploy.frames import quat_mul
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
-from paperlib.policy import HEADING_INPUT_NAMES, INPUT_NAMES, network_input
+from paperlib.policy import HEADING_INPUT_NAMES, INPUT_NAMES, as_heading_inputs, network_input
 from paperlib.policy.export import (
     NumpyPolicy,
     OnnxPolicy,
@@ -208,6 +208,21 @@ def test_heading_layout_replaces_yaw_by_wrapped_heading_errors() -> None:
     # -3 - 3 = -6 rad wraps to 2 pi - 6; 0.5 - 3 = -2.5 needs no wrap
     np.testing.assert_allclose(hd[11:13], [2 * np.pi - 6.0, -2.5], atol=1e-12)
     assert hd[13] == 2.0
+
+
+def test_free_heading_inputs_are_heading_inputs_that_ask_for_the_current_yaw() -> None:
+    """A free-heading input with zero heading errors is the heading-layout input of the
+    same state whose desired headings are its own yaw."""
+    rng = np.random.default_rng(3)
+    yaw = rng.uniform(-np.pi, np.pi, 20)
+    x = np.stack([quad.hover_state(rng.uniform(-2, 2, 3), yaw=y) for y in yaw])
+    x[:, quad.V] = rng.normal(size=(20, 3))
+    thrust, wp1, wp2 = rng.uniform(0.5, 4, 20), rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    plain = network_input(x, thrust, wp1, wp2)
+    want = network_input(x, thrust, wp1, wp2, np.stack([yaw, yaw], axis=1))
+    np.testing.assert_allclose(as_heading_inputs(plain), want, atol=1e-12)
+    with pytest.raises(ValueError, match="plain-layout inputs"):
+        as_heading_inputs(want)
 
 
 def test_heading_net_checkpoint_and_controller(tmp_path) -> None:

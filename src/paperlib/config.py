@@ -277,6 +277,8 @@ class HeadingParams(_Section):
     dagger_rounds: Annotated[int, Field(ge=0)]  #: DAgger rounds for the heading net (0: none)
     dagger_n_tasks: Annotated[int, Field(ge=1)]  #: heading dataset tasks flown per round
     dagger_max_iter: Annotated[int, Field(ge=1)]  #: IPOPT iteration cap of the relabelling plans
+    free_pairs: bool  #: also train on the free-heading net's pairs (zero heading errors)
+    own_pairs_repeat: Annotated[int, Field(ge=1)]  #: with free_pairs: heading pairs this many times
 
 
 class Params(_Section):

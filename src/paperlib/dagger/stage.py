@@ -38,9 +38,10 @@ from paperlib.dataset.headings import with_headings
 from paperlib.dataset.tasks import sample_task, split_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import sim_with_delay
+from paperlib.policy import N_IN, N_OUT
 from paperlib.policy.export import NumpyPolicy
 from paperlib.policy.network import WNCNet
-from paperlib.policy.stage import CHECKPOINT, configs, export_model, load_pairs
+from paperlib.policy.stage import CHECKPOINT, Extra, configs, export_model, with_extra
 from paperlib.policy.train import load_checkpoint, train
 
 CHUNK = 25  #: visits per Dask task and per file
@@ -123,8 +124,13 @@ def plan_visits(
                 desc="dagger plans",
                 progress=progress,
             )
+    return _read_chunks(path)
+
+
+def _read_chunks(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
+    """Pairs and per-visit log of chunk files, in order (``row0`` indexes the pairs)."""
     ins, outs, logs, row0 = [], [], [], 0
-    for p in path:
+    for p in paths:
         with np.load(p) as z:
             ins.append(z["inputs"])
             outs.append(z["targets"])
@@ -133,6 +139,41 @@ def plan_visits(
         row0 += len(ins[-1])
         logs.append(log)
     return np.concatenate(ins), np.concatenate(outs), pd.concat(logs, ignore_index=True)
+
+
+def _split(
+    is_val: np.ndarray, inputs: np.ndarray, targets: np.ndarray, log: pd.DataFrame
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """(train, val) pairs of relabelled visits: validation tasks' pairs go to val."""
+    val = np.repeat(is_val[log["task"].to_numpy()], log["n_pairs"].to_numpy())
+    return (inputs[~val], targets[~val]), (inputs[val], targets[val])
+
+
+def stored_pairs(
+    P: Params, work_dir: str | Path
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """(train, val) pairs of the ``dagger.rounds`` rounds a finished run left in ``work_dir``.
+
+    The relabelled pairs that :func:`run_dagger` added to the dataset's, split the same
+    way; ValueError if a round's plans are missing or not those of one set of visits.
+    """
+    is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
+    parts = []
+    for r in range(P.dagger.rounds):
+        here = [d for d in (Path(work_dir) / f"round_{r}").glob("*") if d.is_dir()]
+        if len(here) != 1:
+            raise ValueError(
+                f"{work_dir}: round {r} must hold the plans of one set of visits, found "
+                f"{len(here)} (run the dagger stage first)"
+            )
+        parts.append(_split(is_val, *_read_chunks(sorted(here[0].glob("chunk_*.npz")))))
+
+    def cat(k: int) -> tuple[np.ndarray, np.ndarray]:
+        if not parts:  # no rounds: no pairs (plain layout)
+            return np.zeros((0, N_IN), np.float32), np.zeros((0, N_OUT), np.float32)
+        return np.concatenate([p[k][0] for p in parts]), np.concatenate([p[k][1] for p in parts])
+
+    return cat(0), cat(1)
 
 
 def _write_chunk(path: Path, inputs: np.ndarray, targets: np.ndarray, log: pd.DataFrame) -> None:
@@ -163,6 +204,7 @@ def run_dagger(
     progress: bool = True,
     heading: bool = False,
     tag: str = "dagger",
+    extra: Extra | None = None,
 ) -> dict[str, Any]:
     """Run ``dagger.rounds`` rounds from the net in ``bc_dir``; export the result to ``model_dir``.
 
@@ -175,8 +217,7 @@ def run_dagger(
     model, ck = load_checkpoint(Path(bc_dir) / CHECKPOINT)
     net, cfg = configs(P, heading)
     cfg = replace(cfg, epochs=P.dagger.epochs, lr=P.dagger.lr)
-    xi, yo = load_pairs(data_dir / "pairs" / "train.parquet", heading)
-    xv, yv = load_pairs(data_dir / "pairs" / "val.parquet", heading)
+    xi, yo, xv, yv = with_extra(data_dir / "pairs", heading, extra)
     is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
     ids = _tasks(P, data_dir)
     rate_bound = rl.planner_rate_bound(P)
@@ -199,9 +240,9 @@ def run_dagger(
             hd,
         )
         di, do, log = plan_visits(P, visits, Path(work_dir) / f"round_{r}", progress)
-        val_rows = np.repeat(is_val[log["task"].to_numpy()], log["n_pairs"].to_numpy())
-        new_tr.append((di[~val_rows], do[~val_rows]))
-        new_va.append((di[val_rows], do[val_rows]))
+        tr, va = _split(is_val, di, do, log)
+        new_tr.append(tr)
+        new_va.append(va)
         ti = np.concatenate([xi, *(a for a, _ in new_tr)]).astype(np.float32)
         to = np.concatenate([yo, *(b for _, b in new_tr)]).astype(np.float32)
         vi = np.concatenate([xv, *(a for a, _ in new_va)]).astype(np.float32)

@@ -26,15 +26,16 @@ import pandas as pd
 
 from paperlib import quad, sim
 from paperlib.config import Params
-from paperlib.dagger.stage import run_dagger
+from paperlib.dagger.stage import run_dagger, stored_pairs
 from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
 from paperlib.dataset.headings import attach
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
 from paperlib.evaluation.sim_compare import load_policy
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy import as_heading_inputs
 from paperlib.policy.export import NumpyPolicy
-from paperlib.policy.stage import run_train
+from paperlib.policy.stage import TRAIN_VAL, Extra, load_pairs, run_train
 
 
 def heading_params(P: Params) -> Params:
@@ -71,6 +72,53 @@ def eval_params(P: Params) -> Params:
     Ph = heading_params(P)
     ds = Ph.dataset.model_copy(update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m})
     return Ph.model_copy(update={"seed": P.heading.task_seed, "dataset": ds})
+
+
+def free_heading_pairs(P: Params, pairs_dir: str | Path, dagger_dir: str | Path) -> Extra:
+    """(train, val) pairs of the free-heading net in the heading layout (zero heading errors).
+
+    The pairs of the ``cpc_dataset`` stage (``pairs_dir``) and of the ``dagger`` stage's
+    rounds (``dagger_dir``), split as those stages split them. Their plans keep the
+    vehicle's yaw, so they are heading-net pairs whose desired headings are that yaw
+    (:func:`paperlib.policy.as_heading_inputs`); ValueError unless the free-heading
+    planner's yaw-rate bound is 0.
+    """
+    if P.planner.yaw_rate_max_rad_s != 0:
+        raise ValueError(
+            "heading.free_pairs needs free-heading plans that keep their yaw "
+            f"(planner.yaw_rate_max_rad_s 0, got {P.planner.yaw_rate_max_rad_s})"
+        )
+    (xi, yo), (xv, yv) = (load_pairs(Path(pairs_dir) / f) for f in TRAIN_VAL)
+    (di, do), (dvi, dvo) = stored_pairs(P, dagger_dir)
+    f32 = np.float32
+    return (
+        (
+            as_heading_inputs(np.concatenate([xi, di]).astype(f32)),
+            np.concatenate([yo, do]).astype(f32),
+        ),
+        (
+            as_heading_inputs(np.concatenate([xv, dvi]).astype(f32)),
+            np.concatenate([yv, dvo]).astype(f32),
+        ),
+    )
+
+
+def extra_pairs(
+    P: Params, pairs_dir: str | Path, free_pairs_dir: str | Path, free_dagger_dir: str | Path
+) -> Extra | None:
+    """What the heading net trains on besides its dataset's pairs (``pairs_dir``).
+
+    With ``heading.free_pairs``: the free-heading net's pairs (:func:`free_heading_pairs`)
+    and ``heading.own_pairs_repeat - 1`` more copies of the heading training pairs, which
+    weights them against the free ones (each copy draws its own symmetry per epoch).
+    """
+    h = P.heading
+    if not h.free_pairs:
+        return None
+    (fi, fo), val = free_heading_pairs(P, free_pairs_dir, free_dagger_dir)
+    xi, yo = load_pairs(Path(pairs_dir) / TRAIN_VAL[0], heading=True)
+    k = h.own_pairs_repeat - 1
+    return (np.concatenate([fi, *[xi] * k]), np.concatenate([fo, *[yo] * k])), val
 
 
 def paper_task(P: Params) -> Task:
@@ -121,9 +169,17 @@ def planned_heading_errors(traj: Trajectory, veh: quad.Vehicle) -> tuple[float, 
 
 
 def run_heading(
-    P: Params, data_dir: str | Path, results_dir: str | Path, progress: bool = True
+    P: Params,
+    data_dir: str | Path,
+    results_dir: str | Path,
+    progress: bool = True,
+    free_pairs_dir: str | Path = "data/cpc_dataset/pairs",
+    free_dagger_dir: str | Path = "data/dagger",
 ) -> dict[str, Any]:
     """Generate, train, export and evaluate the heading WN&CNet; write its results.
+
+    With ``heading.free_pairs`` the net also trains on the free-heading net's pairs
+    (:func:`extra_pairs` of ``free_pairs_dir`` and ``free_dagger_dir``).
 
     Writes under ``data_dir``: ``dataset/`` (shards, pairs), ``model/`` (checkpoint,
     TorchScript, ONNX), ``bench/`` (held-out plans); under ``results_dir``:
@@ -138,8 +194,17 @@ def run_heading(
     gen = generate(Ph, data / "dataset", progress=progress)
     ds = read_dataset(data / "dataset")
     pairs = build_pairs(Ph, data / "dataset")
+    h = P.heading
+    extra = extra_pairs(P, data / "dataset" / "pairs", free_pairs_dir, free_dagger_dir)
     result, train_m = run_train(
-        Ph, data / "dataset" / "pairs", data / "model", res_dir, progress, True, "heading_train"
+        Ph,
+        data / "dataset" / "pairs",
+        data / "model",
+        res_dir,
+        progress,
+        True,
+        "heading_train",
+        extra,
     )
     policy_bc = NumpyPolicy(result.model)
     run_dagger(  # with dagger_rounds 0 it exports the behaviour-cloned net unchanged
@@ -152,6 +217,7 @@ def run_heading(
         progress,
         heading=True,
         tag="heading_dagger",
+        extra=extra,
     )
     policy = load_policy(data / "model_dagger")[0]
 
@@ -163,7 +229,6 @@ def run_heading(
     wp1 = np.stack([tk.waypoints[0] for tk in tasks])
     wp2 = np.stack([tk.waypoints[1] for tk in tasks])
     hd = np.stack([tk.headings for tk in tasks])
-    h = P.heading
     cpc = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m) for i in ids]
     cpc_tf = np.array([m.tf_s[0] for m in cpc])
     cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
@@ -222,6 +287,10 @@ def run_heading(
         "dataset_wall_s": gen.wall_s,
         "n_train_pairs": pairs.n_train,
         "n_val_pairs": pairs.n_val,
+        "free_pairs": h.free_pairs,
+        "own_pairs_repeat": h.own_pairs_repeat if h.free_pairs else 1,
+        "n_extra_train_pairs": len(extra[0][0]) if extra else 0,
+        "n_free_val_pairs": len(extra[1][0]) if extra else 0,
         "train_val_loss_best": train_m["val_loss_best"],
         "cpc_tf_mean_s": mean(cpc_tf[arrived]),
         "net_tf_mean_s": mean(net.tf_s[arrived]),

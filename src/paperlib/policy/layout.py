@@ -111,6 +111,21 @@ def network_input(
     return np.concatenate([*rel, att, thrust[..., None]], axis=-1)
 
 
+def as_heading_inputs(inputs: np.ndarray) -> np.ndarray:
+    """Plain-layout inputs (n, 12) as heading-layout inputs (n, 14) with zero heading errors.
+
+    The input of a flight whose desired headings at both waypoints are the vehicle's
+    current yaw: the free-heading plans keep their yaw (planner yaw-rate bound 0), so
+    their pairs are also pairs of the heading net (README: Headings, free-heading pairs).
+    """
+    inputs = np.asarray(inputs)
+    if inputs.ndim != 2 or inputs.shape[1] != N_IN:
+        raise ValueError(f"plain-layout inputs must have shape (n, {N_IN}), got {inputs.shape}")
+    col = {n: k for k, n in enumerate(INPUT_NAMES)}
+    zero = np.zeros(len(inputs), dtype=inputs.dtype)
+    return np.stack([inputs[:, col[n]] if n in col else zero for n in HEADING_INPUT_NAMES], 1)
+
+
 def network_target(x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
     """Network target (..., 4) ``[omega, T]`` (rad/s body, N) from states at t + dt.
 

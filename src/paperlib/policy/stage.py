@@ -29,6 +29,7 @@ from paperlib.policy.train import TrainConfig, TrainResult, save_checkpoint, tra
 
 #: File names inside the model directory.
 CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
+TRAIN_VAL = ("train.parquet", "val.parquet")  #: the pairs files of a dataset
 
 
 def load_pairs(path: str | Path, heading: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -36,6 +37,21 @@ def load_pairs(path: str | Path, heading: bool = False) -> tuple[np.ndarray, np.
     cols = list(in_cols(heading))
     df = pd.read_parquet(path, columns=[*cols, *OUT_COLS])
     return df[cols].to_numpy(np.float32), df[list(OUT_COLS)].to_numpy(np.float32)
+
+
+#: (train, val) pairs, each (inputs (n, n_in), targets (n, 4)).
+Extra = tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def with_extra(
+    pairs_dir: str | Path, heading: bool, extra: Extra | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Train and val inputs and targets of a pairs directory, ``extra`` appended to each."""
+    (xi, yo), (xv, yv) = (load_pairs(Path(pairs_dir) / f, heading) for f in TRAIN_VAL)
+    if extra is None:
+        return xi, yo, xv, yv
+    (ei, eo), (evi, evo) = extra
+    return tuple(np.concatenate([a, b]) for a, b in ((xi, ei), (yo, eo), (xv, evi), (yv, evo)))
 
 
 def configs(P: Params, heading: bool = False) -> tuple[NetConfig, TrainConfig]:
@@ -104,17 +120,18 @@ def run_train(
     progress: bool = True,
     heading: bool = False,
     tag: str = "train",
+    extra: Extra | None = None,
 ) -> tuple[TrainResult, dict[str, Any]]:
     """Train, export (checkpoint, TorchScript, ONNX), check the exports, write metrics/figure.
 
     Writes ``model_dir/{wncnet.ckpt, wncnet.pt, wncnet.onnx}``,
     ``results_dir/metrics/<tag>.json``, ``results_dir/tables/<tag>_history.csv`` and
     ``results_dir/figures/<tag>_loss.png``. ``heading`` trains the net of the heading
-    layout on pairs of a heading-constrained dataset (the ``heading`` stage).
+    layout on pairs of a heading-constrained dataset (the ``heading`` stage). ``extra``:
+    more (train, val) pairs of the same layout, added to the dataset's.
     """
     pairs_dir, model_dir, res = Path(pairs_dir), Path(model_dir), Path(results_dir)
-    xi, yo = load_pairs(pairs_dir / "train.parquet", heading)
-    xv, yv = load_pairs(pairs_dir / "val.parquet", heading)
+    xi, yo, xv, yv = with_extra(pairs_dir, heading, extra)
     net, cfg = configs(P, heading)
     if cfg.symmetry_augment:
         symmetry.check_vehicle(P.vehicle.to_vehicle())
