@@ -117,6 +117,7 @@ hold:                           # terminal hover hold: the tracking controller t
   speed_m_s: 1.0                # ... or, that waypoint missed, once slower than this, m/s
   check_s: 1.0                  # hover held: stays within check_radius_m for this long after arrival, s
   check_radius_m: 0.3           # (every stage reports it, with and without the hold), m
+  yaw_rate_share: 0.9           # turn to a desired final heading at this share of the yaw-rate bound (0.5: 27 of 191 heading flights ended > 10 deg off, README)
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s
@@ -158,7 +159,7 @@ heading:                        # WN&CNets with heading constraints (paper Sec. 
   paper_wp1_m: [0.0, 1.0, 1.4]
   paper_wp2_m: [2.0, -1.0, 1.0]
   paper_headings_deg: [-60.0, 0.0]   # heading at wp1 and at the final hover (paper), deg
-  dagger_rounds: 0              # DAgger rounds for the heading net, with the dagger section's settings (0: behaviour cloning only; 2 did not help, README)
+  dagger_rounds: 2              # DAgger rounds for the heading net, with the dagger section's settings (0: behaviour cloning only; README: Headings)
   dagger_n_tasks: 250           # heading dataset tasks flown per round (dagger.states_per_task visits each)
   dagger_max_iter: 500          # IPOPT iteration cap of those plans (the dataset's 3000 let a failing plan run 20-80 s)
   free_pairs: true              # also train on the free-heading net's pairs (cpc_dataset, dagger) with zero heading errors (README)

@@ -168,9 +168,23 @@ def test_hold_turns_to_a_goal_heading_within_the_yaw_rate_bound() -> None:
     assert np.abs(quad.quat_yaw(kept.x[:, -1, quad.Q])).max() < np.deg2rad(1.0)  # kept: 0
     d = np.linalg.norm(res.x[:, -1, :3] - GOAL, axis=1)
     assert d.max() < 0.02  # the turn does not cost the position hold
-    k = int(np.searchsorted(res.t, turn.t_hold[0]))
+    k = int(np.searchsorted(res.t, turn.t_hold.min()))
     rate = np.abs(res.x[:, k:, quad.W][..., 2]).max()
-    assert 0.3 * VEH.omega_max_rad_s[2] < rate <= 0.75 * VEH.omega_max_rad_s[2]
+    bound, share = VEH.omega_max_rad_s[2], P.hold.yaw_rate_share
+    assert 0.8 * share * bound < rate <= bound  # peak rate: the share asked for, within the bound
+    # the turn is done (within 2 deg) 0.2 s after the quintic of that peak rate ends
+    end = turn.t_hold + 1.875 * np.abs(goal_psi) / (share * bound) + 0.2
+    yaw_end = [quad.quat_yaw(res.x[i, np.searchsorted(res.t, end[i]), quad.Q]) for i in (0, 1)]
+    np.testing.assert_allclose(yaw_end, goal_psi, atol=np.deg2rad(2.0))
+    slow = P.hold.model_copy(update={"yaw_rate_share": 0.5 * share})
+    late = TerminalHold(
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), slow, P.tracking, 0.01, goal_psi
+    )
+    res_slow = sim.simulate(x0, late, VEH, SP, 4.0)
+    yaw_slow = [
+        quad.quat_yaw(res_slow.x[i, np.searchsorted(res.t, end[i]), quad.Q]) for i in (0, 1)
+    ]
+    assert np.all(np.abs(quad.wrap_angle(yaw_slow - goal_psi)) > np.deg2rad(10.0))  # half as fast
     with pytest.raises(ValueError, match="headings for a batch"):
         TerminalHold(overshooter(), VEH, GOAL, GOAL, P.hold, P.tracking, 0.01, np.zeros(3))(
             0.0, np.concatenate([x0, [[1.9], [1.9]]], axis=1)

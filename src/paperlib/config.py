@@ -224,6 +224,8 @@ class HoldParams(_Section):
     speed_m_s: PosFloat  #: ... or, that waypoint missed, once slower than this, m/s
     check_s: PosFloat  #: a flight holds the hover if it stays near wp2 this long after arrival, s
     check_radius_m: PosFloat  #: ... within this distance, m
+    #: peak yaw rate of the hold's turn to a desired final heading, share of the bound
+    yaw_rate_share: Annotated[float, Field(gt=0, le=1), Strict()]
 
 
 class TransitionParams(_Section):

@@ -13,8 +13,8 @@ the waypoint before it (within ``pass_radius_m``; or, that waypoint missed, slow
 (:func:`stop_polynomial`, the shortest on a grid within the thrust limit) from the
 hand-over state to rest at the goal. The heading stays the one it had at the hand-over,
 or, given a goal ``heading`` (a task with a desired final heading, paper Sec. III-E),
-turns to it along a quintic smoothstep no faster than half the vehicle's yaw-rate bound
-(:func:`heading_duration`).
+turns to it along a quintic smoothstep whose peak yaw rate is ``yaw_rate_share`` of the
+vehicle's bound (:func:`heading_duration`).
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def stop_duration(
     return best
 
 
-def heading_duration(turn: np.ndarray, veh: quad.Vehicle, rate_share: float = 0.5) -> np.ndarray:
+def heading_duration(turn: np.ndarray, veh: quad.Vehicle, rate_share: float) -> np.ndarray:
     """Duration (B,) s of a quintic smoothstep through the heading change ``turn`` (B,) rad
     whose peak yaw rate (15/8 |turn| / T) is ``rate_share`` of the vehicle's yaw-rate bound."""
     return 1.875 * np.abs(turn) / (rate_share * veh.omega_max_rad_s[2])
@@ -116,15 +116,18 @@ class StopReference:
         veh: quad.Vehicle,
         psi: np.ndarray,
         psi_goal: np.ndarray | None = None,
+        *,
+        rate_share: float,
     ) -> None:
         """Vehicles ``mask`` stop from ``head`` (n, 3, 3) at time ``t`` (s), heading ``psi``
-        (n,) rad now, turning to ``psi_goal`` (n,) rad if given."""
+        (n,) rad now, turning to ``psi_goal`` (n,) rad if given, at a peak yaw rate of
+        ``rate_share`` of the bound."""
         T = stop_duration(head, self.goal[mask], veh)
         self.c[mask] = stop_polynomial(head, self.goal[mask], T)
         self.t0[mask], self.T[mask], self.psi0[mask] = t, T, psi
         turn = np.zeros(len(T)) if psi_goal is None else quad.wrap_angle(psi_goal - psi)
         self.dpsi[mask] = turn
-        self.T_psi[mask] = np.maximum(heading_duration(turn, veh), 1e-3)
+        self.T_psi[mask] = np.maximum(heading_duration(turn, veh, rate_share), 1e-3)
 
     def sample(self, t: float) -> RefSample:
         tau = np.clip(t - self.t0, 0.0, self.T)
@@ -242,7 +245,15 @@ class TerminalHold:
             if self.heading is not None:
                 goal_psi = np.broadcast_to(self.heading, (len(obs),))[new]
             head = np.stack([xn[:, quad.P], xn[:, quad.V], acc], axis=1)
-            self.ref.start(new, t, head, self.veh, quad.quat_yaw(xn[:, quad.Q]), goal_psi)
+            self.ref.start(
+                new,
+                t,
+                head,
+                self.veh,
+                quad.quat_yaw(xn[:, quad.Q]),
+                goal_psi,
+                rate_share=self.hp.yaw_rate_share,
+            )
         if np.all(self.held):
             cmd = np.zeros((len(obs), 4))
             self.flags = np.zeros(len(obs), dtype=bool)
