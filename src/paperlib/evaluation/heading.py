@@ -35,7 +35,7 @@ from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy import as_heading_inputs
 from paperlib.policy.export import NumpyPolicy
-from paperlib.policy.stage import TRAIN_VAL, Extra, load_pairs, run_train
+from paperlib.policy.stage import TRAIN_VAL, Extra, load_pairs, run_train, with_extra
 
 
 def heading_params(P: Params) -> Params:
@@ -88,19 +88,10 @@ def free_heading_pairs(P: Params, pairs_dir: str | Path, dagger_dir: str | Path)
             "heading.free_pairs needs free-heading plans that keep their yaw "
             f"(planner.yaw_rate_max_rad_s 0, got {P.planner.yaw_rate_max_rad_s})"
         )
-    (xi, yo), (xv, yv) = (load_pairs(Path(pairs_dir) / f) for f in TRAIN_VAL)
-    (di, do), (dvi, dvo) = stored_pairs(P, dagger_dir)
-    f32 = np.float32
-    return (
-        (
-            as_heading_inputs(np.concatenate([xi, di]).astype(f32)),
-            np.concatenate([yo, do]).astype(f32),
-        ),
-        (
-            as_heading_inputs(np.concatenate([xv, dvi]).astype(f32)),
-            np.concatenate([yv, dvo]).astype(f32),
-        ),
+    xi, yo, xv, yv = (
+        a.astype(np.float32) for a in with_extra(pairs_dir, False, stored_pairs(P, dagger_dir))
     )
+    return (as_heading_inputs(xi), yo), (as_heading_inputs(xv), yv)
 
 
 def extra_pairs(
