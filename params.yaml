@@ -50,6 +50,7 @@ dataset:                        # CPC dataset and state-control pairs (paper Sec
   hover_tail_s: 0.3             # hover at wp2 appended after t_f to the pairs, s
   val_fraction: 0.1             # share of trajectories (never pairs) held out for validation
   heading_range_deg: 0.0        # desired headings at wp1/wp2 uniform in +-this (0: free heading, paper default)
+  rate_cost_s2: 0.0             # w of w * integral |omega|^2 dt added to the plans' time (0: minimum time; README: Dataset)
 
 train:                          # WN&CNet (paper Sec. II-D; widths not given there, G&CNet-like)
   hidden: [128, 128, 128]       # hidden layer widths

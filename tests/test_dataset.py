@@ -230,6 +230,8 @@ def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):
     assert res.computed == [0, 1, 2] and all("fingerprint" in r for r in res.rejected.values())
     # the task's tolerance is the benchmarks' alone: the training plans keep theirs
     assert fingerprint(P.model_copy(update={"d_tol_m": 0.25})) == fingerprint(P)
+    P3 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"rate_cost_s2": 1e-3})})
+    assert fingerprint(P3) != fingerprint(P)  # the rate cost changes the plans
 
 
 KILLED_CHILD = """
@@ -379,7 +381,7 @@ def test_fingerprint_covers_the_code_of_the_planner_it_runs() -> None:
 def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their_own() -> None:
     """The held-out plans (free-heading and heading) pass wp1 within ``d_tol_m``, the
     training plans within their own tighter tolerance: a net's margin never makes its
-    benchmark slower."""
+    benchmark slower. Likewise the benchmarks stay minimum-time under a rate cost."""
     from paperlib.evaluation.heading import eval_params, heading_params
     from paperlib.evaluation.sim_compare import benchmark_params
 
@@ -392,6 +394,9 @@ def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their
     )
     assert benchmark_params(P).dataset.d_tol_m == P.d_tol_m
     assert eval_params(P).dataset.d_tol_m == P.d_tol_m
+    Pw = P.model_copy(update={"dataset": P.dataset.model_copy(update={"rate_cost_s2": 1e-3})})
+    assert benchmark_params(Pw).dataset.rate_cost_s2 == eval_params(Pw).dataset.rate_cost_s2 == 0
+    assert heading_params(Pw).dataset.rate_cost_s2 == 1e-3  # the heading training plans
     assert heading_params(P).dataset.d_tol_m == 0.09
     assert eval_params(P).dataset.heading_range_deg == P.heading.heading_range_deg
     assert eval_params(P).seed == P.heading.task_seed != P.seed

@@ -57,6 +57,22 @@ def test_plan_respects_bounds_and_is_time_optimal_shape(fast: Trajectory) -> Non
     assert 0 < fast.wp_times[0] < fast.wp_times[1] == pytest.approx(fast.t_final)
 
 
+def test_rate_cost_smooths_the_rates_for_a_fraction_of_a_percent_of_time(
+    fast: Trajectory,
+) -> None:
+    # Minimum time leaves the rates free on the singular arcs (full thrust, attitude held),
+    # and IPOPT's rates zig-zag there; w * integral |omega|^2 picks the smooth profile.
+    def variation(tr: Trajectory) -> float:  # total variation of omega_x, omega_y, rad/s
+        return float(np.abs(np.diff(tr.x[:, quad.W][:, :2], axis=0)).sum())
+
+    smooth = MultiPhasePlanner(VEH, PP, D_TOL, rate_cost=1e-3).plan(TASK)
+    assert validate(smooth, VEH, D_TOL, 0.02) == []
+    assert variation(smooth) < 0.5 * variation(fast)  # measured: 111 against 326 rad/s
+    assert fast.t_final * 0.999 <= smooth.t_final <= fast.t_final * 1.01  # measured +0.45 %
+    with pytest.raises(ValueError, match="rate_cost must be >= 0"):
+        MultiPhasePlanner(VEH, PP, D_TOL, rate_cost=-1.0)
+
+
 def test_fast_and_cpc_agree(mp: MultiPhasePlanner, fast: Trajectory) -> None:
     cpc = CPCPlanner(VEH, PP, D_TOL)
     warm = cpc.plan(TASK, warm_start=fast)

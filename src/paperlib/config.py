@@ -136,6 +136,9 @@ class DatasetParams(_Section):
     val_fraction: Annotated[float, Field(ge=0, lt=1)]  #: share of trajectories for validation
     #: desired headings at wp1 and wp2 uniform in +-this (paper eq. cpc:yaw); 0: none, deg
     heading_range_deg: Annotated[float, Field(ge=0, le=180), Strict()]
+    #: w of the body-rate cost w * integral |omega|^2 dt the training plans add to their
+    #: time (0: pure minimum time, whose rates chatter on singular arcs; README: Dataset)
+    rate_cost_s2: NonNegFloat
 
 
 class TrainParams(_Section):

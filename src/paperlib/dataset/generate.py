@@ -90,6 +90,7 @@ def fingerprint(P: Params) -> str:
         "planner": P.planner.model_dump(),
         "min_leg_m": P.dataset.min_leg_m,
         "shard_size": P.dataset.shard_size,
+        "rate_cost_s2": P.dataset.rate_cost_s2,
     }
     sources = _SOURCES
     if P.dataset.heading_range_deg > 0:
@@ -107,10 +108,13 @@ def _planner(P: Params) -> MultiPhasePlanner:
     """This worker thread's planner for ``P`` (built once, then reused with its solvers)."""
     key = (
         json.dumps([P.vehicle.model_dump(), P.planner.model_dump(), P.dataset.d_tol_m]),
+        P.dataset.rate_cost_s2,
         threading.get_ident(),  # a planner's solvers are not shared between threads
     )
     if key not in _PLANNERS:
-        _PLANNERS[key] = MultiPhasePlanner(P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m)
+        _PLANNERS[key] = MultiPhasePlanner(
+            P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m, P.dataset.rate_cost_s2
+        )
     return _PLANNERS[key]
 
 

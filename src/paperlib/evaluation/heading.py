@@ -67,10 +67,13 @@ def eval_params(P: Params) -> Params:
     """:func:`heading_params` with the held-out seed and count (same generator).
 
     The held-out plans pass wp1 within the task's tolerance ``d_tol_m``, not the
-    (possibly tighter) ``heading.d_tol_m`` of the training plans.
+    (possibly tighter) ``heading.d_tol_m`` of the training plans, and are minimum-time
+    (no ``dataset.rate_cost_s2``).
     """
     Ph = heading_params(P)
-    ds = Ph.dataset.model_copy(update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m})
+    ds = Ph.dataset.model_copy(
+        update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m, "rate_cost_s2": 0.0}
+    )
     return Ph.model_copy(update={"seed": P.heading.task_seed, "dataset": ds})
 
 

@@ -32,12 +32,21 @@ class MultiPhasePlanner:
     vehicle : the quadrotor.
     params : planner settings (nodes, IPOPT, code generation).
     d_tol : waypoint pass tolerance, m.
+    rate_cost : w of ``w * integral |omega|^2 dt`` added to the total time, s^2/rad^2 (0:
+        minimum time). Minimum-time plans are bang-bang in the torques, and on their
+        singular arcs (full thrust, attitude nearly fixed) any rate profile of the same
+        time is optimal, so IPOPT returns rates that zig-zag by several rad/s; a small
+        ``w`` picks the smooth one for a fraction of a percent of time.
     """
 
     name = "multiphase"
 
-    def __init__(self, vehicle: quad.Vehicle, params: PlannerParams, d_tol: float) -> None:
-        self.veh, self.pp, self.d_tol = vehicle, params, d_tol
+    def __init__(
+        self, vehicle: quad.Vehicle, params: PlannerParams, d_tol: float, rate_cost: float = 0.0
+    ) -> None:
+        if not rate_cost >= 0:
+            raise ValueError(f"rate_cost must be >= 0, got {rate_cost}")
+        self.veh, self.pp, self.d_tol, self.rate_cost = vehicle, params, d_tol, rate_cost
         self._F = quad.rk4_casadi(vehicle, params.rk4_substeps)
         self._solvers: dict[tuple, tuple] = {}
 
@@ -79,11 +88,14 @@ class MultiPhasePlanner:
         lb.append([0.0])
         ub.append([np.inf])
         z = ca.vertcat(ca.vec(X), ca.vec(U), T)
-        nlp = {"x": z, "f": ca.sum1(T), "g": ca.vertcat(*g), "p": par}
+        f = ca.sum1(T)
+        cache_key = f"{self.veh}|{self.d_tol}|{self.pp.rk4_substeps}"
+        if self.rate_cost > 0:  # w * integral |omega|^2 dt, rectangle rule on the intervals
+            f = f + self.rate_cost * ca.sum2(dts * ca.sum1(X[quad.W, :-1] ** 2))
+            cache_key += f"|w{self.rate_cost!r}"
+        nlp = {"x": z, "f": f, "g": ca.vertcat(*g), "p": par}
         tag = f"mp_{'_'.join(map(str, ns))}{'_h' if heading else ''}{'_e' if end_hover else ''}"
-        solver = tr.make_solver(
-            nlp, self.pp, tag, f"{self.veh}|{self.d_tol}|{self.pp.rk4_substeps}"
-        )
+        solver = tr.make_solver(nlp, self.pp, tag, cache_key)
         xl, xu, ul, uu = tr.state_input_bounds(self.veh, N, self.pp.yaw_rate_max_rad_s)
         lbx = np.concatenate([xl, ul, np.full(M, 0.02)])
         ubx = np.concatenate([xu, uu, np.full(M, 60.0)])
