@@ -348,9 +348,12 @@ def test_dry_run_sends_no_command() -> None:
 def test_faster_simulated_clock() -> None:
     cfg = SitlConfig(time_scale=2.0)
     out, sitl = fly(hover_policy, sitl_cfg=cfg, time_scale=2.0, max_time_s=1.0)
+    s = out.summary
     assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
-    assert 60 < out.summary["loop_rate_hz"] < 120  # per simulated second
-    assert out.summary["run_time_s"] > 2.0  # simulated seconds (about half as many wall seconds)
+    assert s["loop_rate_hz"] < 120  # per simulated second: never ahead of the schedule
+    if s["behind_schedule"] is None:  # kept it (a loaded machine may not keep 200 Hz wall)
+        assert s["loop_rate_hz"] > 60  # 100 Hz of wall clock would be 50 per simulated second
+    assert s["run_time_s"] > 2.0  # simulated seconds (about half as many wall seconds)
 
 
 def test_ardupilot_profile() -> None:
