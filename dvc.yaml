@@ -15,13 +15,16 @@ stages:
       - src/paperlib/policy/__init__.py
       - src/paperlib/policy/layout.py
       - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - seed
       - d_tol_m
       - vehicle
       - box
       - planner
+      - sim.dt_s
       - sim.control_period_s
+      - sim.rate_gain_per_s
       - dataset
     outs:
       - data/cpc_dataset:
@@ -56,6 +59,7 @@ stages:
       - src/paperlib/planning/trajectory.py
       - src/paperlib/policy
       - src/paperlib/quad.py
+      - src/paperlib/sim.py
     params:
       - seed
       - train

@@ -51,6 +51,7 @@ dataset:                        # CPC dataset and state-control pairs (paper Sec
   val_fraction: 0.1             # share of trajectories (never pairs) held out for validation
   heading_range_deg: 0.0        # desired headings at wp1/wp2 uniform in +-this (0: free heading, paper default)
   rate_cost_s2: 0.0             # w of w * integral |omega|^2 dt added to the plans' time (0: minimum time; README: Dataset)
+  targets: state                # what the net learns: state (the plan at t + dt, paper eq. 7) | rate_loop (the commands that replay the plan; README: Dataset)
 
 train:                          # WN&CNet (paper Sec. II-D; widths not given there, G&CNet-like)
   hidden: [128, 128, 128]       # hidden layer widths

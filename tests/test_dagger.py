@@ -11,6 +11,7 @@ import torch
 
 from paperlib import config, quad
 from paperlib.dagger import Visit, plan_visits, relabel_visits, stored_pairs, visited_states
+from paperlib.dagger.stage import visits_fingerprint
 from paperlib.dataset.pairs import delay_steps, make_pairs
 from paperlib.dataset.tasks import split_tasks
 from paperlib.evaluation.metrics import path_metrics
@@ -191,3 +192,14 @@ def test_a_heading_visit_is_planned_with_its_headings_in_the_heading_layout() ->
     np.testing.assert_allclose(xi[0, 11:13], quad.wrap_angle(hd - yaw), atol=1e-9)
     passed = dataclasses.replace(visit, passed=True)
     np.testing.assert_allclose(passed.planning_task().headings, hd[1:])
+
+
+def test_the_targets_enter_the_visits_fingerprint(optimal: Trajectory) -> None:
+    """Rate-loop targets are other pairs from the same plans: their rounds are not reused."""
+    visits = [_visit_on(optimal, 10)]
+    Pr = P.model_copy(update={"dataset": P.dataset.model_copy(update={"targets": "rate_loop"})})
+    assert visits_fingerprint(Pr, visits) != visits_fingerprint(P, visits)
+    xi, yo, _ = relabel_visits(Pr, visits)
+    xs, ys, _ = relabel_visits(P, visits)
+    np.testing.assert_array_equal(xi, xs)  # the same plan, the same inputs
+    assert np.abs(yo[:, :3] - ys[:, :3]).max() > 0.1  # other rate targets

@@ -139,6 +139,10 @@ class DatasetParams(_Section):
     #: w of the body-rate cost w * integral |omega|^2 dt the training plans add to their
     #: time (0: pure minimum time, whose rates chatter on singular arcs; README: Dataset)
     rate_cost_s2: NonNegFloat
+    #: what the net learns to command: "state", the plan's body rate and thrust at t + dt
+    #: (paper eq. 7); "rate_loop", the commands under which the simulator's body-rate loop
+    #: replays the plan (README: Dataset)
+    targets: Literal["state", "rate_loop"]
 
 
 class TrainParams(_Section):

@@ -81,6 +81,22 @@ def rate_loop_torque(
     return np.clip(JK * (w_c - w), -tau_max, tau_max)
 
 
+def rate_loop_reach(sim: SimParams) -> np.ndarray:
+    """Share (3,) of a rate-command step the body rate covers in one control period.
+
+    The loop of :func:`rate_loop_torque` applied at every integration step, unsaturated
+    and without the gyroscopic term: ``1 - (1 - K dt)^n`` for ``n`` steps per period.
+    """
+    n = _steps(sim.control_period_s, sim.dt_s, "control_period_s")
+    k_dt = np.asarray(sim.rate_gain_per_s) * sim.dt_s
+    if np.any(k_dt >= 1.0):
+        raise ValueError(
+            f"sim.rate_gain_per_s * dt_s = {k_dt.tolist()}: the rate loop overshoots within "
+            "one step (needs < 1), so no rate command replays a plan"
+        )
+    return 1.0 - (1.0 - np.asarray(sim.rate_gain_per_s) * sim.dt_s) ** n
+
+
 def _steps(value: float, dt: float, name: str) -> int:
     n = round(value / dt)
     if abs(value / dt - n) > 1e-6:  # same criterion as config.SimParams

@@ -23,12 +23,12 @@ import numpy as np
 import pandas as pd
 
 from paperlib import quad
-from paperlib.config import Params
+from paperlib.config import Params, SimParams
 from paperlib.dataset.generate import _planner
-from paperlib.dataset.pairs import delay_steps, states_at
+from paperlib.dataset.pairs import command_targets, delay_steps, replay_sim, states_at
 from paperlib.evaluation.metrics import FlightMetrics
 from paperlib.planning import Task, Trajectory
-from paperlib.policy.layout import input_names, network_input, network_target
+from paperlib.policy.layout import input_names, network_input
 from paperlib.sim import SimResult
 
 STREAM_DAGGER = 5  #: RNG stream of the visited-state draws (tasks use streams 0-4)
@@ -129,19 +129,20 @@ def tail_pairs(
     period_s: float,
     delay_s: float,
     horizon_s: float,
+    replay: SimParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (inputs (S, 13), targets (S, 4)) of the first ``horizon_s`` of a plan from a visit.
 
     As :func:`paperlib.dataset.pairs.make_pairs`, with the visit's two waypoints in the
     input; the first ``d`` controller steps are skipped (their delayed observation would
-    precede the plan), so the first pair's input is the visited state itself.
+    precede the plan), so the first pair's input is the visited state itself; ``replay``
+    as there.
     """
     d = delay_steps(delay_s, period_s)
     j = np.arange(d, d + max(1, round(horizon_s / period_s)))
     x_in, T_in = states_at(traj, (j - d) * period_s, veh)
-    x_out, T_out = states_at(traj, (j + 1) * period_s, veh)
     xi = network_input(x_in, T_in, visit.wp1, visit.wp2, visit.headings)
-    return xi, network_target(x_out, T_out)
+    return xi, command_targets(traj, j * period_s, veh, period_s, replay)
 
 
 def relabel_visits(P: Params, visits: list[Visit]) -> tuple[np.ndarray, np.ndarray, pd.DataFrame]:
@@ -168,7 +169,13 @@ def relabel_visits(P: Params, visits: list[Visit]) -> tuple[np.ndarray, np.ndarr
         n = 0
         if traj is not None and traj.ok:
             xi, yo = tail_pairs(
-                traj, v, veh, P.sim.control_period_s, P.dataset.delay_s, P.dagger.horizon_s
+                traj,
+                v,
+                veh,
+                P.sim.control_period_s,
+                P.dataset.delay_s,
+                P.dagger.horizon_s,
+                replay_sim(P),
             )
             ins.append(xi)
             outs.append(yo)

@@ -5,6 +5,11 @@ whole multiple of ``dt``), the pair at controller time ``t = j dt`` is::
 
     network_input(x(t - d), T(t - d), wp1, wp2)  ->  network_target(x(t + dt), T(t + dt))
 
+(``dataset.targets: state``). With ``rate_loop`` the target is instead the command that,
+held over ``[t, t + dt)``, replays the plan in :mod:`paperlib.sim`: the body-rate command
+under which the simulator's rate loop moves the rate from ``omega(t)`` to
+``omega(t + dt)``, and the plan's mean thrust over the period (:func:`command_targets`).
+
 States between nodes come from re-integrating the optimal inputs
 (:meth:`Trajectory.at`); before ``t = 0`` the vehicle hovers at the start (hover
 thrust); after ``t_f`` it hovers at wp2 (final position and attitude, zero velocity and
@@ -22,12 +27,13 @@ import numpy as np
 import pandas as pd
 
 from paperlib import quad
-from paperlib.config import Params
+from paperlib.config import Params, SimParams
 from paperlib.dataset import store
 from paperlib.dataset.headings import attach
 from paperlib.dataset.tasks import split_tasks
 from paperlib.planning import Trajectory
 from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, input_names, network_input, network_target
+from paperlib.sim import rate_loop_reach
 
 IN_COLS: tuple[str, ...] = tuple(f"in_{n}" for n in INPUT_NAMES)
 OUT_COLS: tuple[str, ...] = tuple(f"out_{n}" for n in OUTPUT_NAMES)
@@ -93,8 +99,49 @@ def states_at(
     return x, thrust
 
 
+def mean_thrust(traj: Trajectory, t0: np.ndarray, t1: np.ndarray, veh: quad.Vehicle) -> np.ndarray:
+    """Mean planned thrust (S,) over ``[t0, t1)``, N; hover thrust outside [0, t_f]."""
+    # Exact integral of the piecewise-constant thrust, extended by the hover thrust.
+    F = np.concatenate([[0.0], np.cumsum(traj.u[:, 0] * np.diff(traj.t))])
+
+    def integral(t: np.ndarray) -> np.ndarray:
+        outside = np.minimum(t, 0.0) + np.maximum(t - traj.t_final, 0.0)
+        return np.interp(np.clip(t, 0.0, traj.t_final), traj.t, F) + veh.hover_thrust_N * outside
+
+    return (integral(t1) - integral(t0)) / (t1 - t0)
+
+
+def command_targets(
+    traj: Trajectory,
+    times: np.ndarray,
+    veh: quad.Vehicle,
+    period_s: float,
+    replay: SimParams | None = None,
+) -> np.ndarray:
+    """Network targets (S, 4) of the commands held from ``times`` (S,) for one period.
+
+    ``replay`` None: the plan's rate and thrust at ``t + dt`` (paper eq. 7). Otherwise the
+    command under which that simulator replays the plan: ``omega(t) + (omega(t + dt) -
+    omega(t)) / r`` with ``r`` of :func:`paperlib.sim.rate_loop_reach`, and the plan's mean
+    thrust over the period (the simulator's thrust follows its command when
+    ``thrust_tau_s`` is 0).
+    """
+    x1, T1 = states_at(traj, times + period_s, veh)
+    if replay is None:
+        return network_target(x1, T1)
+    x0, _ = states_at(traj, times, veh)
+    w0 = x0[:, quad.W]
+    x1[:, quad.W] = w0 + (x1[:, quad.W] - w0) / rate_loop_reach(replay)
+    return network_target(x1, mean_thrust(traj, times, times + period_s, veh))
+
+
 def make_pairs(
-    traj: Trajectory, veh: quad.Vehicle, period_s: float, delay_s: float, hover_tail_s: float
+    traj: Trajectory,
+    veh: quad.Vehicle,
+    period_s: float,
+    delay_s: float,
+    hover_tail_s: float,
+    replay: SimParams | None = None,
 ) -> Pairs:
     """Pairs of one trajectory (paper eq. 7) at controller period ``period_s``.
 
@@ -105,17 +152,23 @@ def make_pairs(
     period_s : control period dt, s.
     delay_s : observation delay d, s; a whole multiple of ``period_s``.
     hover_tail_s : hover appended after t_f, s.
+    replay : the simulator whose commands the targets are (``dataset.targets:
+        rate_loop``); None: the plan's state at t + dt (see :func:`command_targets`).
     """
     d = delay_steps(delay_s, period_s)
     n = int(np.floor((traj.t_final + hover_tail_s) / period_s + 1e-9))  # t + dt <= end
     j = np.arange(n)
     t = j * period_s
     x_in, T_in = states_at(traj, (j - d) * period_s, veh)
-    x_out, T_out = states_at(traj, (j + 1) * period_s, veh)
     wp1, wp2 = traj.task.waypoints[0], traj.task.waypoints[-1]
     hd = traj.task.headings
     inputs = network_input(x_in, T_in, wp1, wp2, None if hd is None else hd[[0, -1]])
-    return Pairs(t, inputs, network_target(x_out, T_out))
+    return Pairs(t, inputs, command_targets(traj, t, veh, period_s, replay))
+
+
+def replay_sim(P: Params) -> SimParams | None:
+    """The ``replay`` argument of :func:`make_pairs` that ``dataset.targets`` asks for."""
+    return P.sim if P.dataset.targets == "rate_loop" else None
 
 
 @dataclass(frozen=True)
@@ -152,7 +205,12 @@ def build_pairs(P: Params, data_dir: str | Path) -> PairsResult:
     frames: dict[str, list[pd.DataFrame]] = {"train": [], "val": []}
     for i, traj in attach(store.trajectories(ds), P).items():
         pairs = make_pairs(
-            traj, veh, P.sim.control_period_s, P.dataset.delay_s, P.dataset.hover_tail_s
+            traj,
+            veh,
+            P.sim.control_period_s,
+            P.dataset.delay_s,
+            P.dataset.hover_tail_s,
+            replay_sim(P),
         )
         frames["val" if is_val[i] else "train"].append(pairs_frame(i, pairs))
     out = data_dir / "pairs"
