@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from paperlib import config, quad
-from paperlib.dataset.pairs import command_targets, make_pairs, mean_thrust, replay_sim, states_at
+from paperlib.dataset.pairs import (
+    command_targets,
+    make_pairs,
+    mean_thrust,
+    replay_sim,
+    replay_window,
+    states_at,
+)
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.sim import rate_loop_reach, simulate
@@ -70,19 +77,9 @@ def test_rate_loop_targets_by_hand(plan: Trajectory) -> None:
 def replay_error(plan: Trajectory, replay, horizon_s: float = 0.3) -> np.ndarray:
     """Position error (m) after flying each window's targets open loop from the plan."""
     n = round(horizon_s / DT)
-    errs = []
-    for t0 in np.arange(0.0, plan.t_final - horizon_s, 0.1):
-        cmds = command_targets(plan, t0 + np.arange(n) * DT, VEH, DT, replay)[:, [3, 0, 1, 2]]
-        x0 = states_at(plan, np.array([t0]), VEH)[0]
-        T0 = mean_thrust(plan, np.array([t0 - DT]), np.array([t0]), VEH)
-
-        def ctrl(t: float, obs: np.ndarray, c: np.ndarray = cmds) -> np.ndarray:
-            return c[None, min(round(t / DT), n - 1)]
-
-        res = simulate(x0, ctrl, VEH, SIM0, n * DT, thrust0=T0)
-        end = states_at(plan, np.array([t0 + n * DT]), VEH)[0]
-        errs.append(np.linalg.norm(res.x[0, -1, quad.P] - end[0, quad.P]))
-    return np.array(errs)
+    starts = np.arange(0.0, plan.t_final - horizon_s, 0.1)
+    ends = [replay_window(plan, t0, n, VEH, SIM0, replay) for t0 in starts]
+    return np.array([np.linalg.norm(a[quad.P] - b[quad.P]) for a, b in ends])
 
 
 def test_rate_loop_targets_replay_the_plan(plan: Trajectory) -> None:

@@ -33,7 +33,7 @@ from paperlib.dataset.headings import attach
 from paperlib.dataset.tasks import split_tasks
 from paperlib.planning import Trajectory
 from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, input_names, network_input, network_target
-from paperlib.sim import rate_loop_reach
+from paperlib.sim import rate_loop_reach, simulate
 
 IN_COLS: tuple[str, ...] = tuple(f"in_{n}" for n in INPUT_NAMES)
 OUT_COLS: tuple[str, ...] = tuple(f"out_{n}" for n in OUTPUT_NAMES)
@@ -133,6 +133,31 @@ def command_targets(
     w0 = x0[:, quad.W]
     x1[:, quad.W] = w0 + (x1[:, quad.W] - w0) / rate_loop_reach(replay)
     return network_target(x1, mean_thrust(traj, times, times + period_s, veh))
+
+
+def replay_window(
+    traj: Trajectory,
+    t0: float,
+    n: int,
+    veh: quad.Vehicle,
+    sim: SimParams,
+    replay: SimParams | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fly the targets of ``n`` periods from the plan's state at ``t0``, open loop.
+
+    Returns the simulated state (13,) after ``n`` periods and the plan's state then: how
+    far the commands a net learns carry the vehicle off its plan without feedback.
+    """
+    dt = sim.control_period_s
+    cmds = command_targets(traj, t0 + np.arange(n) * dt, veh, dt, replay)[:, [3, 0, 1, 2]]
+    x0 = states_at(traj, np.array([t0]), veh)[0]
+    T0 = mean_thrust(traj, np.array([t0 - dt]), np.array([t0]), veh)
+
+    def ctrl(t: float, obs: np.ndarray) -> np.ndarray:
+        return cmds[None, min(round(t / dt), n - 1)]
+
+    res = simulate(x0, ctrl, veh, sim, n * dt, thrust0=T0)
+    return res.x[0, -1], states_at(traj, np.array([t0 + n * dt]), veh)[0][0]
 
 
 def make_pairs(
