@@ -56,7 +56,7 @@ def main() -> None:
                     dp.append(np.linalg.norm(x[quad.P] - ref[quad.P]))
                     dv.append(np.linalg.norm(x[quad.V] - ref[quad.V]))
             row[kind] = {"pos_err_m": stats(np.array(dp)), "vel_err_m_s": stats(np.array(dv))}
-            row["n_windows"] = len(dp)
+        row["n_windows"] = len(dp)  # the same windows for both kinds
         out[f"horizon_{h:g}s"] = row
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(out, indent=2) + "\n")

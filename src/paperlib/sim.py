@@ -94,7 +94,7 @@ def rate_loop_reach(sim: SimParams) -> np.ndarray:
             f"sim.rate_gain_per_s * dt_s = {k_dt.tolist()}: the rate loop overshoots within "
             "one step (needs < 1), so no rate command replays a plan"
         )
-    return 1.0 - (1.0 - np.asarray(sim.rate_gain_per_s) * sim.dt_s) ** n
+    return 1.0 - (1.0 - k_dt) ** n
 
 
 def _steps(value: float, dt: float, name: str) -> int:

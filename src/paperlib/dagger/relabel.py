@@ -131,7 +131,7 @@ def tail_pairs(
     horizon_s: float,
     replay: SimParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (inputs (S, 13), targets (S, 4)) of the first ``horizon_s`` of a plan from a visit.
+    """Pairs (inputs (S, 12 or 14), targets (S, 4)) of the first ``horizon_s`` of a visit's plan.
 
     As :func:`paperlib.dataset.pairs.make_pairs`, with the visit's two waypoints in the
     input; the first ``d`` controller steps are skipped (their delayed observation would

@@ -83,9 +83,8 @@ def fly(
 def visits_fingerprint(P: Params, visits: list[rl.Visit]) -> str:
     """Hash of what the plans of ``visits`` depend on: planner, pair settings, code, visits."""
     h = hashlib.sha256(fingerprint(P).encode())
-    keep = [P.sim.control_period_s, P.dataset.delay_s, P.dagger.horizon_s]
-    if P.dataset.targets != "state":  # (absent before the option: the stored rounds stand)
-        keep += [P.dataset.targets, P.sim.dt_s, list(P.sim.rate_gain_per_s)]
+    keep = [P.sim.control_period_s, P.dataset.delay_s, P.dagger.horizon_s, P.dataset.targets]
+    keep += [P.sim.dt_s, list(P.sim.rate_gain_per_s)]  # the rate_loop targets' loop
     h.update(json.dumps(keep).encode())
     h.update(inspect.getsource(rl).encode())
     for v in visits:

@@ -51,7 +51,7 @@ class Pairs:
     Attributes
     ----------
     t : (S,) controller times, s.
-    inputs : (S, 13) network inputs (layout :data:`paperlib.policy.INPUT_NAMES`), or
+    inputs : (S, 12) network inputs (layout :data:`paperlib.policy.INPUT_NAMES`), or
         (S, 14) for a task with headings (:data:`paperlib.policy.HEADING_INPUT_NAMES`).
     targets : (S, 4) network targets (layout :data:`paperlib.policy.OUTPUT_NAMES`).
     """
