@@ -17,7 +17,8 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
 TINY = {
     "box": {"min_m": [-1.5, -1.5, 0.5], "max_m": [1.5, 1.5, 1.8]},
-    "planner": {"codegen": False, "nodes_min": 20, "nodes_max": 20},
+    # max_iter: a tiny NLP that does not converge gives up in seconds, not in a minute
+    "planner": {"codegen": False, "nodes_min": 20, "nodes_max": 20, "max_iter": 300},
     "dataset": {"n_tasks": 6, "shard_size": 3, "n_workers": 2, "min_leg_m": 0.8},
     "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256},
     "dagger": {"rounds": 1, "n_tasks": 4, "states_per_task": 2, "epochs": 2, "t_max_s": 3.0},

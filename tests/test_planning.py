@@ -123,9 +123,14 @@ def test_heading_option_meets_the_requested_heading() -> None:
     assert abs(np.rad2deg(quad.wrap_angle(quad.quat_yaw(traj.x[-1, quad.Q])))) < 0.1
 
 
-def test_infeasible_time_cap_fails_clearly(mp: MultiPhasePlanner) -> None:
+def test_infeasible_time_cap_fails_clearly() -> None:
+    # 1 km in at most 0.5 s: IPOPT cannot converge. Its iteration cap is lowered from the
+    # pipeline's 3000 so that the test takes seconds, not a minute and a half.
+    mp = MultiPhasePlanner(VEH, PP.model_copy(update={"max_iter": 100}), D_TOL)
     far = Task([0, 0, 1.0], [[500.0, 0, 1.0], [1000.0, 0, 1.0]], name="far")
-    with pytest.raises(PlanningError, match=r"far.*IPOPT '.*' after \d+ iterations") as err:
+    with pytest.raises(
+        PlanningError, match=r"far.*IPOPT 'Maximum_Iterations_Exceeded' after 100 iterations"
+    ) as err:
         mp.plan(far, t_max=0.5)
     assert err.value.trajectory is not None and not err.value.trajectory.ok
     assert mp.plan(far, t_max=0.5, strict=False).status is Status.SOLVER_FAILED
