@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 import subprocess
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -206,7 +206,3 @@ def load_checkpoint(path: str | Path) -> tuple[WNCNet, dict[str, Any]]:
     model.load_state_dict(ck["state_dict"])
     model.eval()
     return model, ck
-
-
-def train_config_dict(cfg: TrainConfig) -> dict[str, Any]:
-    return asdict(cfg)
