@@ -66,13 +66,14 @@ train:                          # WN&CNet (paper Sec. II-D; widths not given the
   input_noise: 0.02             # std of Gaussian noise on normalised inputs (robustness off the plans)
   symmetry_augment: true        # each pair under one of its 8 x-y symmetries, drawn per epoch (README)
   device: auto                  # auto (CUDA when present) | cpu | cuda
+  pass_radius_m: 0.3            # wp1 counts as passed after a closest approach this close (DAgger: then plan to hover at wp2), m
+  switch_after_pass: false      # true: once wp1 is passed the net's first target input is wp2 too, in pairs, relabels and flight (README)
 
 dagger:                         # DAgger (Ross et al. 2011): the planner relabels the states the net visits (README)
   rounds: 3                     # relabel-and-retrain rounds (0: the net of the train stage is final)
   n_tasks: 2500                 # dataset tasks flown by the net per round (the first ones; train and val)
   states_per_task: 2            # states of each flight, uniform in time until the arrival, planned from
   horizon_s: 0.4                # pairs kept from each new plan: its first this many seconds (the pairs' delay skipped), s
-  pass_radius_m: 0.3            # wp1 counts as passed after a closest approach this close (then: hover at wp2), m
   t_max_s: 8.0                  # time limit of those flights, s
   epochs: 30                    # at most this many fine-tuning epochs per round (early stop as in train)
   lr: 0.0005                    # Adam learning rate of the fine-tuning (from the train stage's weights)

@@ -35,7 +35,8 @@ from paperlib.dataset.tasks import split_tasks
 from paperlib.evaluation.multi_waypoint import fly_transition
 from paperlib.evaluation.sim_compare import load_policy, run_sim_compare, sim_with_delay
 from paperlib.evaluation.tracks import track7_task
-from paperlib.policy.stage import CHECKPOINT, configs, export_model, load_pairs
+from paperlib.policy.passing import passed_along
+from paperlib.policy.stage import CHECKPOINT, configs, export_model, load_pairs, switch_radius
 from paperlib.policy.train import load_checkpoint, train
 from planner import machine
 
@@ -53,8 +54,8 @@ def braking_visits(P: config.Params, model, ids: list[int], radius: float, per: 
         t_end = fm.tf_s[b] + 0.3 if np.isfinite(fm.tf_s[b]) else res.t[-1]
         p = res.x[b, : int(np.searchsorted(res.t, t_end, side="right")), quad.P]
         d1 = np.linalg.norm(p - wp1[b], axis=-1)
+        passed = passed_along(d1, P.train.pass_radius_m)
         closest = np.minimum.accumulate(d1)
-        passed = (closest <= P.dagger.pass_radius_m) & (d1 > closest)
         cand = np.where(passed & (np.linalg.norm(p - wp2[b], axis=-1) <= radius))[0]
         rng = np.random.default_rng([P.seed, STREAM_BRAKING, int(task)])
         for k in np.sort(rng.choice(cand, size=min(per, len(cand)), replace=False)):
@@ -63,7 +64,8 @@ def braking_visits(P: config.Params, model, ids: list[int], radius: float, per: 
                 continue
             x[quad.Q] /= np.linalg.norm(x[quad.Q])
             x[quad.W] = np.clip(x[quad.W], -rate, rate)
-            out.append(rl.Visit(int(task), float(res.t[k]), x, wp1[b], wp2[b], True))
+            v = rl.Visit(int(task), float(res.t[k]), x, wp1[b], wp2[b], True, None, closest[k])
+            out.append(v)
     return out
 
 
@@ -71,8 +73,8 @@ def all_pairs(P: config.Params, data: Path, dagger: Path, extra: list) -> tuple[
     """Training and validation pairs: the dataset's, every round's, and ``extra`` chunks
     ``(inputs, targets, per-visit log)``; a visit's pairs go to its task's split."""
     is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
-    ti, to = load_pairs(data / "pairs" / "train.parquet")
-    vi, vo = load_pairs(data / "pairs" / "val.parquet")
+    ti, to = load_pairs(data / "pairs" / "train.parquet", pass_radius_m=switch_radius(P))
+    vi, vo = load_pairs(data / "pairs" / "val.parquet", pass_radius_m=switch_radius(P))
     parts = [(ti, to, np.zeros(len(ti), bool)), (vi, vo, np.ones(len(vi), bool))]
     for path in sorted(dagger.glob("round_*/*/chunk_*.npz")):
         with np.load(path) as z:

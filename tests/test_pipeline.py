@@ -20,7 +20,8 @@ TINY = {
     # max_iter: a tiny NLP that does not converge gives up in seconds, not in a minute
     "planner": {"codegen": False, "nodes_min": 20, "nodes_max": 20, "max_iter": 300},
     "dataset": {"n_tasks": 6, "shard_size": 3, "n_workers": 2, "min_leg_m": 0.8},
-    "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256},
+    # switch_after_pass: the whole pipeline once with the switch (its default is off)
+    "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256, "switch_after_pass": True},
     "dagger": {"rounds": 1, "n_tasks": 4, "states_per_task": 2, "epochs": 2, "t_max_s": 3.0},
     "sim_compare": {"n_tasks": 3, "t_max_s": 4.0, "n_plot": 2},
     "delay_sweep": {"delays_s": [0.0, 0.03], "t_max_s": 4.0},

@@ -160,6 +160,8 @@ class TrainParams(_Section):
     input_noise: NonNegFloat  #: std of noise on normalised inputs during training
     symmetry_augment: bool  #: train on all 8 x-y symmetries of each pair (policy.symmetry)
     device: Literal["auto", "cpu", "cuda"]  #: "auto": CUDA when present
+    pass_radius_m: PosFloat  #: wp1 counts as passed after a closest approach this close, m
+    switch_after_pass: bool  #: once wp1 is passed the first target input is wp2 (policy.passing)
 
 
 class DaggerParams(_Section):
@@ -169,7 +171,6 @@ class DaggerParams(_Section):
     n_tasks: Annotated[int, Field(ge=1)]  #: dataset tasks flown per round (the first ones)
     states_per_task: Annotated[int, Field(ge=1)]  #: visited states planned from, per flight
     horizon_s: PosFloat  #: pairs kept from each new plan: its first this many seconds, s
-    pass_radius_m: PosFloat  #: wp1 counts as passed after a closest approach this close, m
     t_max_s: PosFloat  #: time limit of the flights that visit the states, s
     epochs: Annotated[int, Field(ge=1)]  #: at most this many fine-tuning epochs per round
     lr: PosFloat  #: Adam learning rate of the fine-tuning

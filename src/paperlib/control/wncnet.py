@@ -7,11 +7,13 @@ the evaluation stages and the deploy script fly the same code.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 
 from paperlib import quad
 from paperlib.policy.layout import network_input
+from paperlib.policy.passing import PassTest
 
 Policy = Callable[[np.ndarray], np.ndarray]  #: (B, 12 or 14) inputs -> (B, 4) [omega, T]
 
@@ -28,6 +30,10 @@ class WNCNetController:
         heading layout (paper Sec. III-E); None for the plain net.
     max_speed_m_s, max_distance_m : an observation faster than this, or farther than this
         from both target waypoints, is treated as invalid (out of the training range).
+    pass_radius_m : once ``wp1`` counts as passed by this radius
+        (:class:`~paperlib.policy.passing.PassTest`, on the observed positions), the net's
+        first target is ``wp2`` (and its heading ``wp2``'s); ``"policy"``: the policy's own
+        ``pass_radius_m`` (that of the net's training), None: never.
 
     Attributes
     ----------
@@ -44,20 +50,48 @@ class WNCNetController:
         max_speed_m_s: float = 30.0,
         max_distance_m: float = 50.0,
         headings: np.ndarray | None = None,
+        pass_radius_m: float | Literal["policy"] | None = "policy",
     ) -> None:
         self.policy, self.veh = policy, vehicle
         self.max_speed, self.max_distance = max_speed_m_s, max_distance_m
+        if pass_radius_m == "policy":
+            pass_radius_m = getattr(policy, "pass_radius_m", None)
+        self.pass_test = None if pass_radius_m is None else PassTest(pass_radius_m)
+        self.wp2 = np.full(3, np.nan)
         self.set_targets(wp1, wp2, headings)
         self.flags = np.zeros(0, dtype=bool)
+        self.passed = np.zeros(0, dtype=bool)  #: (B,) wp1 counted as passed at the last call
         self.n_safe = 0  #: calls x vehicles that got the safe command so far
 
     def set_targets(
         self, wp1: np.ndarray, wp2: np.ndarray, headings: np.ndarray | None = None
     ) -> None:
-        """Change the two target waypoints (waypoint switching, moving waypoints)."""
-        self.wp1 = np.asarray(wp1, dtype=float)
-        self.wp2 = np.asarray(wp2, dtype=float)
+        """Change the two target waypoints (waypoint switching, moving waypoints).
+
+        A new ``wp2`` starts a new pair: the pass test forgets its approach to ``wp1``;
+        the same ``wp2`` (a moving ``wp1``) keeps it.
+        """
+        wp2 = np.asarray(wp2, dtype=float)
+        if self.pass_test is not None and not np.array_equal(wp2, self.wp2):
+            self.pass_test.reset(0)
+        self.wp1, self.wp2 = np.asarray(wp1, dtype=float), wp2
         self.headings = None if headings is None else np.asarray(headings, dtype=float)
+
+    def _targets(
+        self, obs: np.ndarray, ok: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """wp1, wp2 and headings of the valid vehicles ``ok``, the pass switch applied."""
+        n = len(obs)
+        wp1 = np.broadcast_to(self.wp1, (n, 3))
+        wp2 = np.broadcast_to(self.wp2, (n, 3))
+        hd = None if self.headings is None else np.broadcast_to(self.headings, (n, 2))
+        if self.pass_test is not None:
+            with np.errstate(invalid="ignore"):
+                self.passed = self.pass_test(np.linalg.norm(obs[:, quad.P] - wp1, axis=-1))
+            wp1 = np.where(self.passed[:, None], wp2, wp1)
+            if hd is not None:
+                hd = np.where(self.passed[:, None], hd[:, [1, 1]], hd)
+        return wp1[ok], wp2[ok], None if hd is None else hd[ok]
 
     def valid(self, obs: np.ndarray) -> np.ndarray:
         """(B,) True where the observation is finite and inside the range the net knows."""
@@ -79,12 +113,8 @@ class WNCNetController:
         ok = self.valid(obs)
         cmd = np.zeros((len(obs), 4))
         cmd[:, 0] = self.veh.hover_thrust_N
+        wp1, wp2, hd = self._targets(obs, ok)
         if np.any(ok):
-            wp1 = self.wp1 if self.wp1.ndim == 1 else self.wp1[ok]
-            wp2 = self.wp2 if self.wp2.ndim == 1 else self.wp2[ok]
-            hd = self.headings
-            if hd is not None and hd.ndim == 2:
-                hd = hd[ok]
             x_in = network_input(obs[ok, : quad.NX], obs[ok, quad.NX], wp1, wp2, hd)
             out = self.policy(x_in)  # [omega, T]
             wmax = np.asarray(self.veh.omega_max_rad_s)

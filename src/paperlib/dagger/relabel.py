@@ -5,11 +5,13 @@ errors take the vehicle to states that no pair covers, where its errors grow (co
 shift). A DAgger round flies the net on dataset tasks, picks states it visited, plans the
 time-optimal rest of each task from that state (a :class:`~paperlib.planning.Task` with a
 ``start_state``) and turns the first ``horizon_s`` of each plan into pairs (paper eq. 7).
-The network input keeps the task's two waypoints, as in the dataset, so a state after wp1
-was passed is relabelled by a plan to the hover at wp2 alone. Passed means: the flight's
-closest approach so far came within ``pass_radius_m`` and the state is past it (moving
-away). A state still closing in on wp1 is planned through wp1, however near: marking it
-passed on entering the radius would teach the net to turn for wp2 there, before wp1.
+A state after wp1 was passed is relabelled by a plan to the hover at wp2 alone. Passed
+means (:func:`paperlib.policy.passing.passed_along`): the flight's closest approach so far
+came within ``pass_radius_m`` and the state is past it (moving away). A state still
+closing in on wp1 is planned through wp1, however near: marking it passed on entering the
+radius would teach the net to turn for wp2 there, before wp1. The network input keeps
+the task's two waypoints, as in the dataset; with ``train.switch_after_pass`` its first
+target is wp2 wherever wp1 counts as passed, by the same rule.
 With desired headings (the heading net, paper Sec. III-E) the plans keep the task's
 headings at the waypoints they still pass, and the pairs take the heading layout.
 """
@@ -29,6 +31,8 @@ from paperlib.dataset.pairs import command_targets, delay_steps, replay_sim, sta
 from paperlib.evaluation.metrics import FlightMetrics
 from paperlib.planning import Task, Trajectory
 from paperlib.policy.layout import input_names, network_input
+from paperlib.policy.passing import passed_along, switch_inputs
+from paperlib.policy.stage import switch_radius
 from paperlib.sim import SimResult
 
 STREAM_DAGGER = 5  #: RNG stream of the visited-state draws (tasks use streams 0-4)
@@ -41,7 +45,8 @@ class Visit:
     ``x`` (13,) is the true state (quaternion renormalised, body rates within the
     planner's bounds); ``wp1``, ``wp2`` (3,) the task's waypoints; ``passed``: the flight's
     closest approach to wp1 so far was within the pass radius, and is behind it;
-    ``headings`` (2,) the task's desired headings at wp1 and wp2, rad (None: free heading).
+    ``headings`` (2,) the task's desired headings at wp1 and wp2, rad (None: free heading);
+    ``closest_m``: that closest approach, m.
     """
 
     task: int
@@ -51,6 +56,7 @@ class Visit:
     wp2: np.ndarray
     passed: bool
     headings: np.ndarray | None = None
+    closest_m: float = np.inf
 
     def planning_task(self) -> Task:
         """The rest of the task from this state: through wp1 (unless passed) to hover at wp2."""
@@ -107,18 +113,17 @@ def visited_states(
         last = int(np.searchsorted(res.t, t_end, side="right"))  # instants 0 .. last-1
         rng = np.random.default_rng([seed, STREAM_DAGGER, round_, int(task)])
         d1 = np.linalg.norm(res.x[b, :last, quad.P] - wp1[b], axis=-1)
+        passed = passed_along(d1, pass_radius_m)
         for k in np.sort(rng.integers(0, max(last, 1), n_per_flight)):
             x = res.x[b, k].copy()
             if not np.all(np.isfinite(x)):
                 continue
             x[quad.Q] /= np.linalg.norm(x[quad.Q])
             x[quad.W] = np.clip(x[quad.W], -rate_bound, rate_bound)
-            closest = d1[: k + 1].min()
-            passed = bool(closest <= pass_radius_m and d1[k] > closest)
             hd = None if headings is None else np.asarray(headings[b], dtype=float).copy()
-            out.append(
-                Visit(int(task), float(res.t[k]), x, wp1[b].copy(), wp2[b].copy(), passed, hd)
-            )
+            w1, w2 = wp1[b].copy(), wp2[b].copy()
+            closest = float(d1[: k + 1].min())
+            out.append(Visit(int(task), float(res.t[k]), x, w1, w2, bool(passed[k]), hd, closest))
     return out
 
 
@@ -130,18 +135,24 @@ def tail_pairs(
     delay_s: float,
     horizon_s: float,
     replay: SimParams | None = None,
+    pass_radius_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (inputs (S, 12 or 14), targets (S, 4)) of the first ``horizon_s`` of a visit's plan.
 
     As :func:`paperlib.dataset.pairs.make_pairs`, with the visit's two waypoints in the
     input; the first ``d`` controller steps are skipped (their delayed observation would
     precede the plan), so the first pair's input is the visited state itself; ``replay``
-    as there.
+    as there. ``pass_radius_m``: the first target is wp2 where wp1 counts as passed
+    (:mod:`paperlib.policy.passing`, the flight's approach before the visit included).
     """
     d = delay_steps(delay_s, period_s)
     j = np.arange(d, d + max(1, round(horizon_s / period_s)))
     x_in, T_in = states_at(traj, (j - d) * period_s, veh)
     xi = network_input(x_in, T_in, visit.wp1, visit.wp2, visit.headings)
+    if pass_radius_m is not None:
+        d1 = np.linalg.norm(x_in[:, quad.P] - visit.wp1, axis=-1)
+        passed = passed_along(d1, pass_radius_m, visit.closest_m)
+        xi = switch_inputs(xi, passed, visit.headings is not None)
     return xi, command_targets(traj, j * period_s, veh, period_s, replay)
 
 
@@ -176,6 +187,7 @@ def relabel_visits(P: Params, visits: list[Visit]) -> tuple[np.ndarray, np.ndarr
                 P.dataset.delay_s,
                 P.dagger.horizon_s,
                 replay_sim(P),
+                switch_radius(P),
             )
             ins.append(xi)
             outs.append(yo)

@@ -41,7 +41,14 @@ from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.policy import N_IN, N_OUT
 from paperlib.policy.export import NumpyPolicy
 from paperlib.policy.network import WNCNet
-from paperlib.policy.stage import CHECKPOINT, Extra, configs, export_model, with_extra
+from paperlib.policy.stage import (
+    CHECKPOINT,
+    Extra,
+    configs,
+    export_model,
+    switch_radius,
+    with_extra,
+)
 from paperlib.policy.train import load_checkpoint, train
 
 CHUNK = 25  #: visits per Dask task and per file
@@ -85,11 +92,13 @@ def visits_fingerprint(P: Params, visits: list[rl.Visit]) -> str:
     h = hashlib.sha256(fingerprint(P).encode())
     keep = [P.sim.control_period_s, P.dataset.delay_s, P.dagger.horizon_s, P.dataset.targets]
     keep += [P.sim.dt_s, list(P.sim.rate_gain_per_s)]  # the rate_loop targets' loop
+    keep += [switch_radius(P)]
     h.update(json.dumps(keep).encode())
     h.update(inspect.getsource(rl).encode())
     for v in visits:
         hd = [] if v.headings is None else v.headings
-        h.update(np.concatenate([[v.task, v.t_s, v.passed], v.x, v.wp1, v.wp2, hd]).tobytes())
+        head = [v.task, v.t_s, v.passed, v.closest_m]
+        h.update(np.concatenate([head, v.x, v.wp1, v.wp2, hd]).tobytes())
     return h.hexdigest()[:16]
 
 
@@ -218,7 +227,7 @@ def run_dagger(
     model, ck = load_checkpoint(Path(bc_dir) / CHECKPOINT)
     net, cfg = configs(P, heading)
     cfg = replace(cfg, epochs=P.dagger.epochs, lr=P.dagger.lr)
-    xi, yo, xv, yv = with_extra(data_dir / "pairs", heading, extra)
+    xi, yo, xv, yv = with_extra(data_dir / "pairs", heading, extra, switch_radius(P))
     is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
     ids = _tasks(P, data_dir)
     rate_bound = rl.planner_rate_bound(P)
@@ -234,7 +243,7 @@ def run_dagger(
             wp1,
             wp2,
             P.dagger.states_per_task,
-            P.dagger.pass_radius_m,
+            P.train.pass_radius_m,
             rate_bound,
             P.seed,
             r,

@@ -35,7 +35,14 @@ from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy import as_heading_inputs
 from paperlib.policy.export import NumpyPolicy
-from paperlib.policy.stage import TRAIN_VAL, Extra, load_pairs, run_train, with_extra
+from paperlib.policy.stage import (
+    TRAIN_VAL,
+    Extra,
+    load_pairs,
+    run_train,
+    switch_radius,
+    with_extra,
+)
 
 
 def heading_params(P: Params) -> Params:
@@ -92,7 +99,8 @@ def free_heading_pairs(P: Params, pairs_dir: str | Path, dagger_dir: str | Path)
             f"(planner.yaw_rate_max_rad_s 0, got {P.planner.yaw_rate_max_rad_s})"
         )
     xi, yo, xv, yv = (
-        a.astype(np.float32) for a in with_extra(pairs_dir, False, stored_pairs(P, dagger_dir))
+        a.astype(np.float32)
+        for a in with_extra(pairs_dir, False, stored_pairs(P, dagger_dir), switch_radius(P))
     )
     return (as_heading_inputs(xi), yo), (as_heading_inputs(xv), yv)
 
@@ -110,7 +118,7 @@ def extra_pairs(
     if not h.free_pairs:
         return None
     (fi, fo), val = free_heading_pairs(P, free_pairs_dir, free_dagger_dir)
-    xi, yo = load_pairs(Path(pairs_dir) / TRAIN_VAL[0], heading=True)
+    xi, yo = load_pairs(Path(pairs_dir) / TRAIN_VAL[0], True, switch_radius(P))
     k = h.own_pairs_repeat - 1
     return (np.concatenate([fi, *[xi] * k]), np.concatenate([fo, *[yo] * k])), val
 

@@ -36,6 +36,10 @@ def export_onnx(model: WNCNet, path: str | Path) -> None:
 
 
 class _Runtime:
+    #: the net's pass switch (:attr:`~paperlib.policy.network.NetConfig.pass_radius_m`);
+    #: TorchScript and ONNX files hold the MLP alone, so their runtimes have None
+    pass_radius_m: float | None = None
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
         single = x.ndim == 1
@@ -57,6 +61,7 @@ class NumpyPolicy(_Runtime):
         self.weights = [lin.weight.detach().numpy().T.astype(np.float32).copy() for lin in linear]
         self.biases = [lin.bias.detach().numpy().astype(np.float32).copy() for lin in linear]
         self.activation = model.cfg.activation
+        self.pass_radius_m = model.cfg.pass_radius_m
 
     def _act(self, h: np.ndarray) -> np.ndarray:
         if self.activation == "softplus":
@@ -78,6 +83,8 @@ class TorchPolicy(_Runtime):
 
     def __init__(self, module: torch.nn.Module) -> None:
         self.module = module.eval()
+        if isinstance(module, WNCNet):
+            self.pass_radius_m = module.cfg.pass_radius_m
 
     @classmethod
     def load_torchscript(cls, path: str | Path) -> TorchPolicy:

@@ -21,6 +21,9 @@ class NetConfig:
     hidden: tuple[int, ...] = (128, 128, 128)
     activation: str = "softplus"
     n_in: int = N_IN  #: 12, or 14 for the heading layout (paperlib.policy.layout)
+    #: trained with the first target switched to wp2 once wp1 was passed within this, m
+    #: (:mod:`paperlib.policy.passing`); None: the first target is always wp1 (the paper)
+    pass_radius_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.activation not in ACTIVATIONS:
@@ -69,4 +72,7 @@ class WNCNet(nn.Module):
         return self.mlp((x - self.in_mean) / self.in_std) * self.out_std + self.out_mean
 
     def describe(self) -> dict:
-        return asdict(self.cfg)
+        d = asdict(self.cfg)
+        if d["pass_radius_m"] is None:  # checkpoints of nets without the switch stay as before
+            del d["pass_radius_m"]
+        return d

@@ -15,7 +15,7 @@ import pandas as pd
 
 from paperlib.config import Params
 from paperlib.dataset.pairs import OUT_COLS, in_cols
-from paperlib.policy import symmetry
+from paperlib.policy import passing, symmetry
 from paperlib.policy.export import (
     NumpyPolicy,
     OnnxPolicy,
@@ -32,11 +32,26 @@ CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
 TRAIN_VAL = ("train.parquet", "val.parquet")  #: the pairs files of a dataset
 
 
-def load_pairs(path: str | Path, heading: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Inputs (n, 13), or (n, 14) with ``heading``, and targets (n, 4) from a pairs file."""
+def load_pairs(
+    path: str | Path, heading: bool = False, pass_radius_m: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs (n, 12), or (n, 14) with ``heading``, and targets (n, 4) from a pairs file.
+
+    ``pass_radius_m``: the inputs after each plan's pass of wp1 take wp2 as their first
+    target (:func:`paperlib.policy.passing.switch_pairs`); None: as stored.
+    """
     cols = list(in_cols(heading))
-    df = pd.read_parquet(path, columns=[*cols, *OUT_COLS])
-    return df[cols].to_numpy(np.float32), df[list(OUT_COLS)].to_numpy(np.float32)
+    keys = [] if pass_radius_m is None else ["task", "t_s"]
+    df = pd.read_parquet(path, columns=[*keys, *cols, *OUT_COLS])
+    inputs = df[cols].to_numpy(np.float32)
+    if pass_radius_m is not None:
+        inputs = passing.switch_pairs(inputs, df["task"], df["t_s"], pass_radius_m, heading)
+    return inputs, df[list(OUT_COLS)].to_numpy(np.float32)
+
+
+def switch_radius(P: Params) -> float | None:
+    """The pass radius of the net's target switch (``train.switch_after_pass``), else None."""
+    return P.train.pass_radius_m if P.train.switch_after_pass else None
 
 
 #: (train, val) pairs, each (inputs (n, n_in), targets (n, 4)).
@@ -44,10 +59,12 @@ Extra = tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def with_extra(
-    pairs_dir: str | Path, heading: bool, extra: Extra | None
+    pairs_dir: str | Path, heading: bool, extra: Extra | None, pass_radius_m: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Train and val inputs and targets of a pairs directory, ``extra`` appended to each."""
-    (xi, yo), (xv, yv) = (load_pairs(Path(pairs_dir) / f, heading) for f in TRAIN_VAL)
+    """Train and val inputs and targets of a pairs directory (``pass_radius_m`` as in
+    :func:`load_pairs`), ``extra`` appended to each."""
+    pairs_dir = Path(pairs_dir)
+    (xi, yo), (xv, yv) = (load_pairs(pairs_dir / f, heading, pass_radius_m) for f in TRAIN_VAL)
     if extra is None:
         return xi, yo, xv, yv
     (ei, eo), (evi, evo) = extra
@@ -57,7 +74,9 @@ def with_extra(
 def configs(P: Params, heading: bool = False) -> tuple[NetConfig, TrainConfig]:
     t = P.train
     n_in = len(input_names(heading))
-    net = NetConfig(hidden=tuple(t.hidden), activation=t.activation, n_in=n_in)
+    net = NetConfig(
+        hidden=tuple(t.hidden), activation=t.activation, n_in=n_in, pass_radius_m=switch_radius(P)
+    )
     cfg = TrainConfig(
         epochs=t.epochs,
         batch_size=t.batch_size,
@@ -131,7 +150,7 @@ def run_train(
     more (train, val) pairs of the same layout, added to the dataset's.
     """
     pairs_dir, model_dir, res = Path(pairs_dir), Path(model_dir), Path(results_dir)
-    xi, yo, xv, yv = with_extra(pairs_dir, heading, extra)
+    xi, yo, xv, yv = with_extra(pairs_dir, heading, extra, switch_radius(P))
     net, cfg = configs(P, heading)
     if cfg.symmetry_augment:
         symmetry.check_vehicle(P.vehicle.to_vehicle())

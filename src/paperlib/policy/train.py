@@ -201,6 +201,7 @@ def load_checkpoint(path: str | Path) -> tuple[WNCNet, dict[str, Any]]:
         hidden=tuple(net["hidden"]),
         activation=net["activation"],
         n_in=len(input_names(heading)),
+        pass_radius_m=net.get("pass_radius_m"),
     )
     model = WNCNet(cfg)
     model.load_state_dict(ck["state_dict"])
