@@ -1,10 +1,9 @@
 """Once wp1 is passed, the net's first target is wp2: one definition of "passed" and the switch.
 
 The paper's net sees the two waypoints of its task for the whole flight, so it must tell
-from its state alone whether wp1 is still ahead. Near wp1 that is ambiguous: a state
-just before the closest approach is labelled "through wp1" and one just after "to the
-hover at wp2". DAgger's relabels made it plain (README: Network, the switch after the
-pass): a round taught the hover and blurred the pass at wp1. With ``train.switch_after_pass``
+from its state alone whether wp1 is still ahead. DAgger's relabels made the cost plain
+(README: Network, the switch after the pass): those after the pass, planned to the hover
+at wp2 alone, taught the hover and blurred the pass at wp1. With ``train.switch_after_pass``
 the first target slot holds wp2 once wp1 is passed, so the two kinds of state differ in
 the input: the dataset's pairs (:func:`switch_pairs`), DAgger's relabels and the online
 controller (:class:`PassTest`) all use the rule of :func:`passed_along`.
