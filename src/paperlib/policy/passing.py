@@ -25,7 +25,8 @@ def passed_along(d: np.ndarray, radius: float, closest0: float = np.inf) -> np.n
 
     ``closest0``: the closest approach before the first instant, m.
     """
-    closest = np.minimum.accumulate(np.minimum(np.asarray(d, dtype=float), closest0))
+    d = np.asarray(d, dtype=float)
+    closest = np.minimum.accumulate(np.minimum(d, closest0))
     return (closest <= radius) & (d > closest)
 
 
@@ -77,8 +78,6 @@ def switch_pairs(
     come in any order (they keep theirs). The distance to wp1 is that of each input.
     """
     inputs = np.asarray(inputs)
-    if len(inputs) == 0:
-        return np.array(inputs, copy=True)
     first, _ = slots(heading)
     d = np.linalg.norm(inputs[:, first[:3]].astype(float), axis=1)
     order = np.lexsort((np.asarray(t_s), np.asarray(task)))
