@@ -67,7 +67,7 @@ train:                          # WN&CNet (paper Sec. II-D; widths not given the
   symmetry_augment: true        # each pair under one of its 8 x-y symmetries, drawn per epoch (README)
   device: auto                  # auto (CUDA when present) | cpu | cuda
   pass_radius_m: 0.3            # wp1 counts as passed after a closest approach this close (DAgger: then plan to hover at wp2), m
-  switch_after_pass: false      # true: once wp1 is passed the net's first target input is wp2 too, in pairs, relabels and flight (README)
+  switch_after_pass: true       # true: once wp1 is passed the net's first target input is wp2 too, in pairs, relabels and flight (README)
 
 dagger:                         # DAgger (Ross et al. 2011): the planner relabels the states the net visits (README)
   rounds: 3                     # relabel-and-retrain rounds (0: the net of the train stage is final)
@@ -114,7 +114,7 @@ tracking:                       # flatness-based tracking controller (Faessler e
   delay_s: 0.03                 # delay the predictor compensates (= sim.delay_s), s
 
 hold:                           # terminal hover hold: the tracking controller takes the final hover (README)
-  enabled: true                 # false: the net alone holds the hover (it drifts off, README)
+  enabled: false                # true: the tracking controller takes the final hover (off: it loses hovers the net holds, README)
   radius_m: 0.5                 # hand over within this distance of the final waypoint, m
   pass_radius_m: 0.5            # ... once the waypoint before it was passed within this, m
   speed_m_s: 1.0                # ... or, that waypoint missed, once slower than this, m/s

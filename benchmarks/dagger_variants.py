@@ -95,8 +95,8 @@ def evaluate(P: config.Params, bench: Path, model_dir: Path) -> dict:
     sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
     f, _ = fly_transition(policy, track7_task(), P, sp, P.multi_waypoint.t_max_s)
     return {
-        "with_hold": {k: m[k] for k in KEYS},
-        "alone": {k: m["net_alone"][k] for k in KEYS},
+        "with_hold": {k: (m if m["terminal_hold"] else m["with_hold"])[k] for k in KEYS},
+        "alone": {k: (m["net_alone"] if m["terminal_hold"] else m)[k] for k in KEYS},
         "track7_errors_m": f.errors_m.tolist(),
         "track7_emax_m": f.emax_m,
     }

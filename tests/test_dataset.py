@@ -3,6 +3,7 @@ kill -9, corruption detection, pairs (paper eqs. 6-7) and the train/validation s
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -21,6 +22,7 @@ from distributed import Client, LocalCluster
 
 from paperlib import config, quad
 from paperlib.dataset import (
+    adopt,
     build_pairs,
     fingerprint,
     generate,
@@ -34,7 +36,7 @@ from paperlib.dataset import (
 from paperlib.dataset.headings import with_headings
 from paperlib.dataset.pairs import delay_steps, states_at
 from paperlib.dataset.report import write_report
-from paperlib.dataset.store import ShardError, read_shard, shard_dir
+from paperlib.dataset.store import ShardError, read_index, read_shard, shard_dir, write_shard
 from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, network_input
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -232,6 +234,38 @@ def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):
     assert fingerprint(P.model_copy(update={"d_tol_m": 0.25})) == fingerprint(P)
     P3 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"rate_cost_s2": 1e-3})})
     assert fingerprint(P3) != fingerprint(P)  # the rate cost changes the plans
+
+
+def stamp(out: Path, fp: str) -> None:
+    """Give every manifest and the index ``fp``, as if older code had planned them."""
+    for f in [*(out / "shards").glob("*/manifest.json"), out / "index.json"]:
+        f.write_text(f.read_text().replace(read_index(out)["fingerprint"], fp))
+
+
+def test_adopt_rekeys_a_dataset_that_replans_identically(P, reference, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    stamp(out, "0" * 16)
+    with pytest.raises(ShardError, match="fingerprint differs"):
+        read_shard(out, 0, [0, 1], fingerprint(P))
+    assert adopt(P, out, n_check=2) == [0, 2]  # the first and the last shard replanned
+    assert read_index(out)["fingerprint"] == fingerprint(P)
+    assert generate(P, out, progress=False).computed == []
+    assert_same(reference, out)
+    assert adopt(P, out) == []  # nothing to do
+
+
+def test_adopt_refuses_a_dataset_that_replans_differently(P, reference, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    tables = read_shard(out, 2, [4, 5], fingerprint(P))
+    tables["nodes"].loc[0, "p_x"] += 1e-12  # older code planned a hair differently
+    write_shard(out, 2, [4, 5], tables, fingerprint(P))
+    stamp(out, "0" * 16)
+    with pytest.raises(ShardError, match="shard 2: its nodes table replans differently"):
+        adopt(P, out, n_check=2)
+    assert read_index(out)["fingerprint"] == "0" * 16  # nothing rewritten
+    assert json.loads((shard_dir(out, 0) / "manifest.json").read_text())["fingerprint"] == "0" * 16
 
 
 KILLED_CHILD = """

@@ -501,7 +501,8 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
         cmd[:, 0] -= 0.2 * (x[:, -1] - VEH.hover_thrust_N)
         return cmd
 
-    ref, tc = fly_transition(policy, Task(start, wps), P, P.sim, 10.0)
+    P_hold = P.model_copy(update={"hold": P.hold.model_copy(update={"enabled": True})})
+    ref, tc = fly_transition(policy, Task(start, wps), P_hold, P.sim, 10.0)
     assert np.isfinite(ref.tf_s) and len(tc.records) == 1
     fence = {"geofence_min_m": (-1.0, -2.0, 0.0), "geofence_max_m": (7.0, 2.0, 2.0)}
     track = Track(start, wps[:-1], wps[-1])
@@ -509,18 +510,21 @@ def test_transition_strategy_over_mavlink_flies_as_in_the_simulator() -> None:
     # with the machine's load: 0.27 m against the simulator's 0.17 m once under full load);
     # lockstep: the simulator's flight
     for lockstep, atol in ((False, None), (True, 1e-6)):
-        errs = check_transition_flight(policy, track, ref.errors_m, lockstep, atol, **fence)
+        errs = check_transition_flight(policy, track, ref.errors_m, lockstep, atol, P_hold, **fence)
         assert errs.max() < 0.3
 
 
-def check_transition_flight(policy, track, ref_errors, lockstep, atol, **settings) -> np.ndarray:
-    """``strategy: transition`` over MAVLink completes with the simulator's waypoint errors
-    to ``atol`` (None: completes); returns its errors, the end point's last."""
+def check_transition_flight(
+    policy, track, ref_errors, lockstep, atol, params, **settings
+) -> np.ndarray:
+    """``strategy: transition`` over MAVLink (pipeline ``params``) completes with the
+    simulator's waypoint errors to ``atol`` (None: completes); returns its errors, the end
+    point's last."""
     out, _ = fly(
         policy,
         track=track,
         max_time_s=30.0,
-        params=P,
+        params=params,
         strategy="transition",
         lockstep=lockstep,
         **(settings if lockstep else {**settings, **WALL_CLOCK}),
@@ -607,7 +611,9 @@ def test_track7_with_the_trained_net() -> None:
         "geofence_max_m": tuple(np.maximum(PAPER_FENCE_MAX_M, ref.x[:, :3].max(0) + 0.3)),
         "geofence_margin_m": 0.0,
     }
-    errs = check_transition_flight(policy, load_track("track7"), ref.errors_m, True, 1e-3, **fence)
+    errs = check_transition_flight(
+        policy, load_track("track7"), ref.errors_m, True, 1e-3, P, **fence
+    )
     if ref.emax_m > 0.3:
         pytest.skip(
             f"the MAVLink flight is the simulator's, but the trained net misses a waypoint "

@@ -20,7 +20,7 @@ TINY = {
     # max_iter: a tiny NLP that does not converge gives up in seconds, not in a minute
     "planner": {"codegen": False, "nodes_min": 20, "nodes_max": 20, "max_iter": 300},
     "dataset": {"n_tasks": 6, "shard_size": 3, "n_workers": 2, "min_leg_m": 0.8},
-    # switch_after_pass: the whole pipeline once with the switch (its default is off)
+    # switch_after_pass: the default, pinned here since the tests rely on it
     "train": {"hidden": [16, 16], "epochs": 3, "batch_size": 256, "switch_after_pass": True},
     "dagger": {"rounds": 1, "n_tasks": 4, "states_per_task": 2, "epochs": 2, "t_max_s": 3.0},
     "sim_compare": {"n_tasks": 3, "t_max_s": 4.0, "n_plot": 2},
@@ -172,12 +172,16 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     assert max(v for k, v in dg.items() if k.startswith("export_max_abs_err")) < 1e-5
     sc = json.loads((res / "metrics" / "sim_compare.json").read_text())
     assert sc["n_tasks"] <= 3 and 0 <= sc["success_rate"] <= 1
+    # the hold is off by default: the stage also flies the same tasks with it
+    assert not sc["terminal_hold"] and 0 <= sc["with_hold"]["success_rate"] <= 1
+    assert "ours, net + hold" in (res / "tables" / "sim_compare.md").read_text()
     mw = json.loads((res / "metrics" / "multi_waypoint.json").read_text())
     assert len(mw["moving_emax_m"]) == 4 and mw["cpc_tf_s"] is None  # CPC skipped
     assert "| method" in (res / "tables" / "multi_waypoint.md").read_text()
     hd = json.loads((res / "metrics" / "heading.json").read_text())
     assert hd["dataset_n_tasks"] == 6 and hd["n_tasks"] + hd["n_planned_failed"] == 3
     assert hd["cpc_wp1_heading_err_deg_mean"] <= np.degrees(0.2) + 1e-6  # within d_tol
+    assert not hd["terminal_hold"] and 0 <= hd["with_hold"]["success_rate"] <= 1
     names = pd.read_parquet(tiny_run / "data" / "heading" / "dataset" / "pairs" / "val.parquet")
     assert "in_dpsi_wp1" in names and "in_yaw" not in names
     for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):

@@ -1,6 +1,12 @@
 """CPC dataset (paper Sec. II-C): task sampling, parallel sharded generation, pairs, report."""
 
-from paperlib.dataset.generate import GenerationResult, fingerprint, generate, open_client
+from paperlib.dataset.generate import (
+    GenerationResult,
+    adopt,
+    fingerprint,
+    generate,
+    open_client,
+)
 from paperlib.dataset.pairs import Pairs, PairsResult, build_pairs, make_pairs
 from paperlib.dataset.store import Dataset, ShardError, read_dataset, trajectories
 from paperlib.dataset.tasks import sample_task, sample_tasks, split_tasks
@@ -11,6 +17,7 @@ __all__ = [
     "Pairs",
     "PairsResult",
     "ShardError",
+    "adopt",
     "build_pairs",
     "fingerprint",
     "generate",

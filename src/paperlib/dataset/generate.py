@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import shutil
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from distributed import Client, LocalCluster, as_completed
 from tqdm.auto import tqdm
@@ -270,6 +272,58 @@ def generate(
     return GenerationResult(
         out, len(plan), sorted(todo), rejected, time.perf_counter() - t0, n_workers
     )
+
+
+#: Columns that hold wall times, the only ones a replanned shard may change.
+_TIMING = {"tasks": ["solve_s", "setup_s", "wall_s"], "failed": ["solve_s", "wall_s"]}
+
+
+def adopt(P: Params, out_dir: str | Path, n_check: int = 2) -> list[int]:
+    """Re-key a dataset planned by earlier code that plans as the current code does.
+
+    Any change to a file the fingerprint hashes (a comment, an option that is off) makes
+    every stored shard stale, and :func:`generate` would replan them all. ``adopt``
+    verifies every shard under its stored fingerprint, replans ``n_check`` shards spread
+    over the dataset in this process, and requires their tables to equal the stored ones
+    exactly, wall times aside. Only then it rewrites each manifest and the index with the
+    current fingerprint. It checks a sample: a change that alters only other shards'
+    plans goes unseen, so use it for changes read to be no-ops.
+
+    Returns
+    -------
+    The replanned shard ids (empty when the fingerprint already matches).
+
+    Raises
+    ------
+    ShardError : a stored shard does not verify, the dataset holds another task set, or a
+        replanned shard differs (the message names it); nothing is rewritten then.
+    """
+    out, fp = Path(out_dir), fingerprint(P)
+    index = store.read_index(out)
+    old = index["fingerprint"]
+    if old == fp:
+        return []
+    plan = shard_plan(P.dataset.n_tasks, P.dataset.shard_size)
+    if [s["tasks"] for s in index["shards"]] != plan:
+        raise store.ShardError(f"{out}: holds another task set than n_tasks and shard_size give")
+    for s, ids in enumerate(plan):
+        store.read_shard(out, s, ids, old)
+    check = sorted({int(s) for s in np.linspace(0, len(plan) - 1, max(n_check, 1)).round()})
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in check:
+            store.write_shard(tmp, s, plan[s], solve_shard(P, plan[s]), fp)
+            new = store.read_shard(tmp, s, plan[s], fp)
+            for name, was in store.read_shard(out, s, plan[s], old).items():
+                drop = _TIMING.get(name, [])
+                if not was.drop(columns=drop).equals(new[name].drop(columns=drop)):
+                    raise store.ShardError(
+                        f"shard {s}: its {name} table replans differently with the current "
+                        "code; run generate to replan the dataset"
+                    )
+    for s in range(len(plan)):
+        store.restamp_shard(out, s, fp)
+    _rebuild_index(out, P, plan, fp)
+    return check
 
 
 def _rebuild_index(out: Path, P: Params, plan: list[list[int]], fp: str) -> None:

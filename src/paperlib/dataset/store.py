@@ -179,6 +179,15 @@ def write_shard(
     return final
 
 
+def restamp_shard(out_dir: str | Path, shard: int, fingerprint: str) -> None:
+    """Rewrite a shard's manifest with another fingerprint (atomically; files untouched)."""
+    path = shard_dir(out_dir, shard) / "manifest.json"
+    manifest = json.loads(path.read_text()) | {"fingerprint": fingerprint}
+    tmp = path.with_suffix(f".json.{os.getpid()}.part")
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, path)
+
+
 def read_shard(
     out_dir: str | Path, shard: int, task_ids: list[int], fingerprint: str
 ) -> dict[str, pd.DataFrame]:

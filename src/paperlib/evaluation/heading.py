@@ -237,7 +237,8 @@ def run_heading(
     flown = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)
     net, e1, e2, ok, rollout_s = flown[:5]
     bc = _fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf) if h.dagger_rounds else flown
-    alone = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf, hold=False)[5]
+    # the same flights the other way: without the hold when it is on, with it when off
+    alt = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf, hold=not P.hold.enabled)[5]
     arrived = np.isfinite(net.tf_s)
     df = pd.DataFrame(
         {
@@ -314,7 +315,8 @@ def run_heading(
         "rollout_wall_s": rollout_s,
         "dagger_rounds": h.dagger_rounds,
         "bc": bc[5],
-        "net_alone": alone,  # the same net without the terminal hold
+        "terminal_hold": P.hold.enabled,
+        ("net_alone" if P.hold.enabled else "with_hold"): alt,
         "paper_flight": {
             k: float(v) if np.isfinite(v) else None  # None: never arrived
             for k, v in {
@@ -328,7 +330,7 @@ def run_heading(
         },
     }
     (res_dir / "metrics" / "heading.json").write_text(json.dumps(m, indent=2) + "\n")
-    b, a = m["bc"], m["net_alone"]
+    b, a = m["bc"], alt
     rows = [
         ["mean t_f, planner [s]", m["cpc_tf_mean_s"], None, None],
         ["mean t_f, WN&CNet [s]", m["net_tf_mean_s"], None, None],
@@ -343,11 +345,12 @@ def run_heading(
         ("success (target >= 0.98)", "success_rate"),
     ):
         rows.append([label, m[key], b[key], a[key]])
+    mode, other = ("hold", "net alone (no hold)") if P.hold.enabled else ("no hold", "net + hold")
     cols = [
         "metric",
-        f"ours ({h.dagger_rounds} DAgger rounds, hold)",
+        f"ours ({h.dagger_rounds} DAgger rounds, {mode})",
         "behaviour cloning only",
-        "net alone (no hold)",
+        other,
     ]
     table = pd.DataFrame(rows, columns=cols)
     if not h.dagger_rounds:  # the same net twice
@@ -369,10 +372,10 @@ def _fly_batch(
     wp2: np.ndarray,
     hd: np.ndarray,
     cpc_tf: np.ndarray,
-    hold: bool = True,
+    hold: bool | None = None,
 ) -> tuple[FlightMetrics, np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
-    """Fly the held-out heading tasks with ``policy`` (and the hold, if ``hold`` and
-    ``hold.enabled``: it turns to the final desired heading).
+    """Fly the held-out heading tasks with ``policy`` (and the hold, if ``hold``, by
+    default ``hold.enabled``: it turns to the final desired heading).
 
     Returns the flight metrics, the heading errors at wp1 and at the end (deg), the
     success flags, the rollout wall time and a summary dict (for the behaviour-cloned net).
@@ -389,7 +392,7 @@ def _fly_batch(
         h.t_max_s,
         settle_s=h.settle_s,
         headings=hd,
-        hold=P.hold.model_copy(update={"enabled": P.hold.enabled and hold}),
+        hold=P.hold.model_copy(update={"enabled": P.hold.enabled if hold is None else hold}),
         tracking=P.tracking,
     )
     rollout_s = time.perf_counter() - t0

@@ -114,14 +114,25 @@ def run_sim_compare(
         "rollout_wall_s": rollout_s,
         "rollout_flights": len(ids),
     }
-    if hp.enabled:  # the same flights by the net alone (the paper's controller)
-        _, alone, _ = fly_two_waypoint(
-            policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s, hp.check_s
-        )
-        m["net_alone"] = _flight_summary(alone, cpc_tf, cpc_err, r_wp1, hp.check_radius_m)
-        df["alone_tf_s"] = alone.tf_s
-        df["alone_hover_err_m"] = alone.hover_err_m
-        df["alone_success"] = alone.success(r_wp1, hp.check_radius_m)
+    # the same flights the other way: by the net alone (the paper's controller) when the
+    # hold is on, with the hold when it is off
+    key, col = ("net_alone", "alone") if hp.enabled else ("with_hold", "hold")
+    _, alt, _ = fly_two_waypoint(
+        policy,
+        starts,
+        wp1,
+        wp2,
+        veh,
+        sp,
+        P.sim_compare.t_max_s,
+        hp.check_s,
+        hold=hp.model_copy(update={"enabled": not hp.enabled}),
+        tracking=P.tracking,
+    )
+    m[key] = _flight_summary(alt, cpc_tf, cpc_err, r_wp1, hp.check_radius_m)
+    df[f"{col}_tf_s"] = alt.tf_s
+    df[f"{col}_hover_err_m"] = alt.hover_err_m
+    df[f"{col}_success"] = alt.success(r_wp1, hp.check_radius_m)
     ratio = df["tf_ratio"].to_numpy()
     res_dir = Path(results_dir)
     for sub in ("metrics", "tables", "figures"):
@@ -165,8 +176,8 @@ def _flight_summary(
 
 
 def _table(m: dict[str, Any]) -> pd.DataFrame:
-    """Paper Sec. III-B numbers beside ours (with the terminal hold, and the net alone)."""
-    a = m.get("net_alone", {})
+    """Paper Sec. III-B numbers beside ours (the stage's flights, then the other way)."""
+    a = m["net_alone"] if m["terminal_hold"] else m["with_hold"]
     rows = [
         ("mean t_f, planner (CPC optimum) [s]", PAPER_SIM["cpc_tf_mean_s"], "cpc_tf_mean_s"),
         ("mean t_f, WN&CNet [s]", PAPER_SIM["net_tf_mean_s"], "net_tf_mean_s"),
@@ -181,10 +192,10 @@ def _table(m: dict[str, Any]) -> pd.DataFrame:
         ),
         ("success (wp1, arrival and hover)", None, "success_rate"),
     ]
-    ours = "ours, net + hold" if m["terminal_hold"] else "ours, net alone"
+    ours = ["ours, net + hold", "ours, net alone"][:: 1 if m["terminal_hold"] else -1]
     table = pd.DataFrame(
-        [[name, paper, m[key]] + ([a[key]] if a else []) for name, paper, key in rows],
-        columns=["metric", "paper", ours] + (["ours, net alone"] if a else []),
+        [[name, paper, m[key], a[key]] for name, paper, key in rows],
+        columns=["metric", "paper", *ours],
     )
     planner = ["mean wp1 error, planner [m]", PAPER_SIM["cpc_wp1_err_mean_m"]]
     planner += [m["cpc_wp1_err_mean_m"]] * (len(table.columns) - 2)
