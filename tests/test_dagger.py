@@ -46,7 +46,10 @@ def test_relabelled_optimal_state_gives_the_optimal_pairs(optimal: Trajectory) -
     k0 = int(0.5 * optimal.wp_times[0] / DT)
     visit = _visit_on(optimal, k0)
     assert np.linalg.norm(visit.x[quad.V]) > 1.0 and not visit.passed
-    xi, yo, log = relabel_visits(P, [visit])
+    # the paper's inputs: the horizon reaches past wp1, whose switch (train.switch_after_pass)
+    # tests/test_passing.py checks on relabels
+    Pp = P.model_copy(update={"train": P.train.model_copy(update={"switch_after_pass": False})})
+    xi, yo, log = relabel_visits(Pp, [visit])
     h = round(P.dagger.horizon_s / DT)
     assert xi.shape == (h, 12) and yo.shape == (h, 4) and log["n_pairs"].tolist() == [h]
     assert log["status"].tolist() == ["success"]
