@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from paperlib.config import Params, SimParams
+from paperlib.config import HoldParams, Params, SimParams
 from paperlib.dataset import generate, read_dataset, trajectories
 from paperlib.dataset.generate import GenerationResult
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
@@ -66,19 +66,23 @@ def run_sim_compare(
     wp1 = np.stack([trajs[i].task.waypoints[0] for i in ids])
     wp2 = np.stack([trajs[i].task.waypoints[1] for i in ids])
     hp = P.hold
+
+    def fly(hold: HoldParams):
+        return fly_two_waypoint(
+            policy,
+            starts,
+            wp1,
+            wp2,
+            veh,
+            sp,
+            P.sim_compare.t_max_s,
+            hp.check_s,
+            hold=hold,
+            tracking=P.tracking,
+        )
+
     t0 = time.perf_counter()
-    res, net, ctrl = fly_two_waypoint(
-        policy,
-        starts,
-        wp1,
-        wp2,
-        veh,
-        sp,
-        P.sim_compare.t_max_s,
-        hp.check_s,
-        hold=hp,
-        tracking=P.tracking,
-    )
+    res, net, ctrl = fly(hp)
     rollout_s = time.perf_counter() - t0
     cpc = [planned_metrics(trajs[i], veh, sp.arrival_radius_m) for i in ids]
     cpc_tf = np.array([m.tf_s[0] for m in cpc])
@@ -117,18 +121,7 @@ def run_sim_compare(
     # the same flights the other way: by the net alone (the paper's controller) when the
     # hold is on, with the hold when it is off
     key, col = ("net_alone", "alone") if hp.enabled else ("with_hold", "hold")
-    _, alt, _ = fly_two_waypoint(
-        policy,
-        starts,
-        wp1,
-        wp2,
-        veh,
-        sp,
-        P.sim_compare.t_max_s,
-        hp.check_s,
-        hold=hp.model_copy(update={"enabled": not hp.enabled}),
-        tracking=P.tracking,
-    )
+    _, alt, _ = fly(hp.model_copy(update={"enabled": not hp.enabled}))
     m[key] = _flight_summary(alt, cpc_tf, cpc_err, r_wp1, hp.check_radius_m)
     df[f"{col}_tf_s"] = alt.tf_s
     df[f"{col}_hover_err_m"] = alt.hover_err_m
