@@ -105,6 +105,7 @@ minco:                          # time-optimal MINCO through fixed waypoints (pa
   max_iter: 200                 # L-BFGS-B iteration cap
   gtol: 1.0e-6                  # L-BFGS-B projected-gradient tolerance
   ftol: 1.0e-10                 # L-BFGS-B relative cost-decrease tolerance
+  backend: numpy                # cost evaluation: numpy (banded, scales with pieces) | casadi (one SX function; README: MINCO)
 
 tracking:                       # flatness-based tracking controller (Faessler et al. 2017; paper Sec. III-A)
   kp_per_s2: [8.0, 8.0, 10.0]   # position gain (x, y, z), 1/s^2
@@ -134,6 +135,7 @@ transition:                     # MINCO transition between WN&CNet flights (pape
   minco_max_iter: 100           # L-BFGS iteration cap of the online MINCO solve (bounds T_p; track7 converges within 50)
   minco_rho: 500000.0           # time weight rho of the transition segments (5000: track7 5.71 s, T_p 12.5 ms; README: transition), 1/s
   minco_pieces_per_segment: 1   # pieces per segment of the transition segments (minco.pieces_per_segment is for whole tracks)
+  minco_backend: compiled       # their cost evaluation: compiled (C, T_p) | casadi (no compiler) | numpy (the reference; README: transition)
 
 multi_waypoint:                 # paper Tables I-III and the flower (Sec. III-C, III-D)
   t_max_s: 20.0                 # time limit of a 7-waypoint flight, s

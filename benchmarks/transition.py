@@ -1,15 +1,21 @@
-"""Planning time T_p of the online MINCO transition segment (paper: <= 0.01 s).
+"""Planning time T_p of the online MINCO transition segment (paper: <= 0.01 s), per backend.
 
     python benchmarks/transition.py [-n 100]
 
-Random transition problems like those of the transition strategy: the vehicle at
-2-4 m/s towards a waypoint 0.5-1.5 m ahead, an exit state 0.5-1.5 m past it at the
-exit speed, planned by :func:`paperlib.minco.optimize_time` with the ``transition``
-settings of params.yaml. Each problem is solved with the BLAS thread pool left as it
-is, limited to one thread for the whole run (what ``TransitionController`` does), and
-limited around each solve; and one evaluation of the cost with its gradient (MINCO
-build included) at each optimum, against the all-in time per evaluation of a solve
-(the rest is L-BFGS-B and the duration map). Writes
+Two families of transition problems through a waypoint, planned by
+:func:`paperlib.minco.optimize_time` with the ``transition`` settings of params.yaml:
+
+* ``random``: the vehicle at 2-4 m/s towards a waypoint 0.5-1.5 m ahead, a small
+  acceleration, an exit state 0.5-1.5 m past it at the exit speed, any direction;
+* ``braking``: what the strategy's entries look like: 3-4 m/s, 0.3-1.0 m before the
+  waypoint, braking at 8-15 m/s^2; the exit 0.4-1.0 m past it, at the exit speed and
+  accelerating at 8-15 m/s^2, half of them turned back ('opposite direction').
+
+Each problem is solved with every cost backend in turn (``numpy``: the banded reference;
+``casadi``: one SX function on CasADi's virtual machine; ``compiled``: that function
+in C), BLAS limited to one thread as in ``TransitionController``. Reported per family
+and backend: T_p median and p90, cost evaluations, wall time per evaluation, and the
+largest difference of the planned total time to the numpy backend's. Writes
 ``results/metrics/transition_bench.json``.
 """
 
@@ -22,27 +28,41 @@ import time
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_info, threadpool_limits
+from threadpoolctl import threadpool_limits
 
 from paperlib import config
 from paperlib.control.transition import guess_durations, segment_params
-from paperlib.minco import Minco, optimize_time
-from paperlib.minco.optimize import Penalty, total_cost
+from paperlib.minco import optimize_time
 from planner import machine
 
+BACKENDS = ("numpy", "casadi", "compiled")
 
-def problems(n: int, v_out: float, seed: int = 0) -> list[tuple[np.ndarray, ...]]:
+
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    d = rng.normal(size=3) * [1, 1, 0.2]
+    return d / np.linalg.norm(d)
+
+
+def problems(n: int, v_out: float, family: str, seed: int = 0) -> list[tuple[np.ndarray, ...]]:
+    """``n`` (head, tail, via) transition problems of ``family`` (module docstring)."""
     rng = np.random.default_rng(seed)
+    via = np.array([0.0, 0.0, 1.2])
     out = []
-    for _ in range(n):
-        d_in = rng.normal(size=3) * [1, 1, 0.2]
-        d_in /= np.linalg.norm(d_in)
-        d_out = rng.normal(size=3) * [1, 1, 0.2]
-        d_out /= np.linalg.norm(d_out)
-        via = np.array([0.0, 0.0, 1.2])
-        p0 = via - rng.uniform(0.5, 1.5) * d_in
-        head = np.stack([p0, rng.uniform(2, 4) * d_in, rng.normal(size=3)])
-        tail = np.stack([via + rng.uniform(0.5, 1.5) * d_out, v_out * d_out, 4 * d_out])
+    for k in range(n):
+        d_in, d_out = _unit(rng), _unit(rng)
+        if family == "random":
+            p0 = via - rng.uniform(0.5, 1.5) * d_in
+            head = np.stack([p0, rng.uniform(2, 4) * d_in, rng.normal(size=3)])
+            tail = np.stack([via + rng.uniform(0.5, 1.5) * d_out, v_out * d_out, 4 * d_out])
+        elif family == "braking":
+            if (k % 2 == 1) == (d_in @ d_out > 0):  # every other one an opposite turn
+                d_out = -d_out
+            p0 = via - rng.uniform(0.3, 1.0) * d_in
+            head = np.stack([p0, rng.uniform(3, 4) * d_in, -rng.uniform(8, 15) * d_in])
+            a_out = rng.uniform(8, 15) * d_out
+            tail = np.stack([via + rng.uniform(0.4, 1.0) * d_out, v_out * d_out, a_out])
+        else:
+            raise ValueError(f"unknown problem family {family!r}")
         out.append((head, tail, via[None]))
     return out
 
@@ -55,57 +75,43 @@ def main() -> None:
     a = ap.parse_args()
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
-    mp = segment_params(P.minco, P.transition)
-    probs = problems(a.n, P.transition.v_out_m_s)
-
-    def solve(head, tail, via) -> float:
-        t0 = time.perf_counter()
-        optimize_time(head, tail, via, veh, mp, durations0=guess_durations(head, tail, via))
-        return time.perf_counter() - t0
-
-    def timed() -> np.ndarray:
-        return 1e3 * np.array([solve(*pr) for pr in probs])
-
-    timed()  # warm-up (imports, caches)
-    free = timed()
-    with threadpool_limits(1, user_api="blas"):  # held, as TransitionController does
-        one = timed()
-    t0 = time.perf_counter()
-    for pr in probs:  # the pool switched around every solve (what it no longer does)
-        with threadpool_limits(1, user_api="blas"):
-            solve(*pr)
-    toggled_ms = 1e3 * (time.perf_counter() - t0) / len(probs)
-    pen = Penalty.make(veh, mp)
-    eval_us, all_in_us, nfev = [], [], []
-    with threadpool_limits(1, user_api="blas"):
-        for head, tail, via in probs:
-            t0 = time.perf_counter()
-            traj, info = optimize_time(
-                head, tail, via, veh, mp, durations0=guess_durations(head, tail, via)
-            )
-            all_in_us.append(1e6 * (time.perf_counter() - t0) / info["nfev"])
-            nfev.append(info["nfev"])
-            t0 = time.perf_counter()
-            for _ in range(50):
-                total_cost(Minco.from_waypoints(head, tail, via, traj.durations), pen, mp)
-            eval_us.append(1e6 * (time.perf_counter() - t0) / 50)
-    blas = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
-    m = {
-        "n_problems": a.n,
-        "tp_ms_median_blas_default": float(np.median(free)),
-        "tp_ms_p90_blas_default": float(np.percentile(free, 90)),
-        "tp_ms_median_blas_1": float(np.median(one)),
-        "tp_ms_p90_blas_1": float(np.percentile(one, 90)),
-        "speedup_median": float(np.median(free) / np.median(one)),
-        "tp_ms_mean_pool_switched_per_solve": toggled_ms,
-        "tp_ms_mean_blas_1": float(np.mean(one)),
-        "cost_eval_us_median": float(np.median(eval_us)),
-        "solve_us_per_eval_median": float(np.median(all_in_us)),
-        "nfev_median": float(np.median(nfev)),
-        "blas_pools": blas,
-        "machine": machine(),
-        "load_average_1min": os.getloadavg()[0],
-    }
+    base = segment_params(P.minco, P.transition)
+    m: dict = {"n_problems": a.n, "configured_backend": base.backend, "families": {}}
+    threadpool_limits(1, user_api="blas")
+    for family in ("random", "braking"):
+        probs = problems(a.n, P.transition.v_out_m_s, family)
+        mps = {b: base.model_copy(update={"backend": b}) for b in BACKENDS}
+        for mp in mps.values():
+            optimize_time(*probs[0], veh, mp)  # build / compile / load once
+        tp, nfev, total = ({b: [] for b in BACKENDS} for _ in range(3))
+        for head, tail, via in probs:  # backends interleaved: the same load for each
+            for b, mp in mps.items():
+                t0 = time.perf_counter()
+                traj, info = optimize_time(
+                    head, tail, via, veh, mp, durations0=guess_durations(head, tail, via)
+                )
+                tp[b].append(1e3 * (time.perf_counter() - t0))
+                nfev[b].append(info["nfev"])
+                total[b].append(traj.total_time)
+        res = {}
+        for b in BACKENDS:
+            t, n = np.array(tp[b]), np.array(nfev[b])
+            res[b] = {
+                "tp_ms_median": float(np.median(t)),
+                "tp_ms_p90": float(np.percentile(t, 90)),
+                "nfev_median": float(np.median(n)),
+                "us_per_eval_median": float(np.median(1e3 * t / n)),
+                "total_time": np.array(total[b]),
+            }
+        ref = res["numpy"]["total_time"]
+        for r in res.values():
+            r["max_total_time_diff_to_numpy_s"] = float(np.max(np.abs(r.pop("total_time") - ref)))
+        res["speedup_median_compiled"] = (
+            res["numpy"]["tp_ms_median"] / res["compiled"]["tp_ms_median"]
+        )
+        m["families"][family] = res
+    m["machine"] = machine()
+    m["load_average_1min"] = os.getloadavg()[0]
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(m, indent=2) + "\n")
     print(json.dumps(m, indent=2))

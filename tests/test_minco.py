@@ -8,7 +8,7 @@ import pytest
 from paperlib import quad
 from paperlib.config import MincoParams
 from paperlib.evaluation.tracks import TRACK7_END, TRACK7_START, TRACK7_WAYPOINTS
-from paperlib.minco import flatness
+from paperlib.minco import flatness, symbolic
 from paperlib.minco.minco import Minco, T_to_tau, grad_tau, tau_to_T
 from paperlib.minco.optimize import Penalty, optimize_time, total_cost
 
@@ -38,6 +38,7 @@ PARAMS = MincoParams(
     max_iter=200,
     gtol=1e-6,
     ftol=1e-10,
+    backend="numpy",
 )
 
 
@@ -336,3 +337,62 @@ def test_optimize_time_refuses_initial_durations_of_the_wrong_length() -> None:
     tail[0] = [1.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="need 2 durations"):
         optimize_time(head, tail, np.array([[0.5, 0.5, 0.0]]), VEH, PARAMS, durations0=[1.0])
+
+
+# ------------------------------------------------------------------ CasADi cost backends
+TIGHT = PARAMS.model_copy(
+    update={"v_max_m_s": 2.0, "tilt_rate_max_rad_s": 1.0, "tilt_max_rad": 0.3,
+            "thrust_margin_N": 1.6}
+)  # fmt: skip
+
+
+@pytest.mark.parametrize("params", [PARAMS, TIGHT], ids=["loose", "all-active"])
+@pytest.mark.parametrize(
+    ("backend", "M"), [("casadi", 1), ("casadi", 2), ("casadi", 3), ("compiled", 2)]
+)
+def test_casadi_cost_equals_the_numpy_reference(backend: str, M: int, params) -> None:
+    """Value and gradients (durations via tau, junction points) to 1e-9 of the NumPy cost."""
+    get = symbolic.compiled if backend == "compiled" else symbolic.cost_function
+    F = get(M, params.samples_per_piece)
+    prm = symbolic.parameters(VEH, params)
+    pen = Penalty.make(VEH, params)
+    for seed in range(3):
+        head, tail, wps, T = random_problem(10 * M + seed, M)
+        tau = T_to_tau(T * 0.5)  # short durations: the penalties are violated
+        J, gT, gq = total_cost(Minco.from_waypoints(head, tail, wps, tau_to_T(tau)), pen, params)
+        Jc, gt_c, gq_c = (o.full() for o in F(tau, head, tail, wps, prm))
+        assert abs(Jc.item() - J) <= 1e-9 * abs(J)
+        assert rel_err(gt_c.ravel(), gT * grad_tau(tau)) < 1e-9
+        if M > 1:
+            assert rel_err(gq_c, gq) < 1e-9
+    if params is TIGHT:  # the last comparison covered every penalty
+        m = Minco.from_waypoints(head, tail, wps, tau_to_T(tau))
+        for key in ("w_speed", "w_thrust", "w_tilt", "w_rate"):
+            off = Penalty.make(VEH, params.model_copy(update={key: 0.0}))
+            assert total_cost(m, off, params)[0] < J, key
+
+
+def test_compiled_backend_reaches_the_same_optimum() -> None:
+    """A transition-like segment through one waypoint: the same plan as numpy."""
+    head = np.array([[0.0, 0, 1], [3, 0, -1.0], [-8, 0, 0]])
+    tail = np.array([[0.5, 1.0, 1], [-1, 3, 0], [-4, 10, 0]])
+    via = np.array([[0.6, 0.1, 1.0]])
+    p = PARAMS.model_copy(update={"rho": 5e5, "v_max_m_s": 12.0})
+    ref, i_ref = optimize_time(head, tail, via, VEH, p)
+    fast, i_fast = optimize_time(head, tail, via, VEH, p.model_copy(update={"backend": "compiled"}))
+    assert i_ref["success"] and i_fast["success"], (i_ref["message"], i_fast["message"])
+    assert fast.n_pieces == ref.n_pieces == 2
+    np.testing.assert_allclose(fast.durations, ref.durations, rtol=1e-5)
+    assert abs(i_fast["cost"] - i_ref["cost"]) <= 1e-8 * abs(i_ref["cost"])
+    np.testing.assert_allclose(fast.pos(fast.junction_times[1]), via[0], atol=1e-10)
+
+
+def test_compiled_backend_without_a_compiler_says_so(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("PAPERLIB_CACHE", str(tmp_path))
+    monkeypatch.setenv("PATH", str(tmp_path))  # no gcc on it
+    symbolic.compiled.cache_clear()
+    try:
+        with pytest.raises(RuntimeError, match=r"could not compile.*backend 'casadi'"):
+            symbolic.compiled(3, 4)
+    finally:
+        symbolic.compiled.cache_clear()

@@ -282,3 +282,29 @@ def test_longest_run_measures_the_longest_slow_stretch() -> None:
     assert longest_run(np.array([1, 1], dtype=bool)) == 2  # runs touching both ends count
     assert longest_run(np.zeros(5, dtype=bool)) == 0
     assert longest_run(np.zeros(0, dtype=bool)) == 0
+
+
+def test_transition_cost_backends_fly_the_same_flight(params, monkeypatch, tmp_path) -> None:
+    """compiled (the default) vs the numpy reference; compiled at construction, not in flight."""
+    from paperlib.minco import symbolic
+
+    monkeypatch.setenv("PAPERLIB_CACHE", str(tmp_path))
+    symbolic.compiled.cache_clear()
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.5, 1.2], [4.5, 0.5, 1.0], [6.0, 0.0, 1.0]])
+    start = np.array([0.0, 0, 1])
+    try:
+        flights = {}
+        for backend in ("compiled", "numpy"):
+            tp = params.transition.model_copy(update={"minco_backend": backend})
+            P = params.model_copy(update={"transition": tp})
+            flights[backend] = _fly_transition(standin_policy, P, wps, start, 6.0)
+            if backend == "compiled":  # the controller compiled the two-piece cost
+                assert list(tmp_path.rglob("minco_cost_2_*.so"))
+    finally:
+        symbolic.compiled.cache_clear()
+    (cc, rc), (cn, rn) = flights["compiled"], flights["numpy"]
+    assert len(cc.records) == len(cn.records) >= 1
+    for a, b in zip(cc.records, cn.records, strict=True):
+        assert a.t_in == b.t_in
+        np.testing.assert_allclose(a.minco.durations, b.minco.durations, rtol=1e-5)
+    np.testing.assert_allclose(rc.positions, rn.positions, atol=1e-4)

@@ -211,6 +211,9 @@ class MincoParams(_Section):
     max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS iteration cap
     gtol: PosFloat  #: L-BFGS projected-gradient tolerance
     ftol: PosFloat  #: L-BFGS relative cost-decrease tolerance
+    #: cost evaluation: numpy (banded reference) | casadi (one SX function, paperlib.minco.symbolic)
+    #: | compiled (that function in C)
+    backend: Literal["numpy", "casadi", "compiled"]
 
 
 class TrackingParams(_Section):
@@ -250,6 +253,8 @@ class TransitionParams(_Section):
     minco_max_iter: Annotated[int, Field(ge=1)]  #: L-BFGS cap of the online MINCO (bounds T_p)
     minco_rho: PosFloat  #: time weight rho of the transition segments (minco.rho elsewhere), 1/s
     minco_pieces_per_segment: Annotated[int, Field(ge=1)]  #: ... and their pieces per segment
+    #: ... and their cost evaluation (as minco.backend)
+    minco_backend: Literal["numpy", "casadi", "compiled"]
 
 
 class MultiWaypointParams(_Section):

@@ -29,6 +29,7 @@ from paperlib.config import MincoParams, SimParams, TrackingParams, TransitionPa
 from paperlib.control.tracking import MincoReference, TrackingController
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.minco import Minco, optimize_time
+from paperlib.minco.optimize import cost_backend
 
 
 class Turn(Enum):
@@ -288,6 +289,7 @@ def segment_params(minco: MincoParams, transition: TransitionParams) -> MincoPar
             "max_iter": transition.minco_max_iter,
             "rho": transition.minco_rho,
             "pieces_per_segment": transition.minco_pieces_per_segment,
+            "backend": transition.minco_backend,
         }
     )
 
@@ -403,6 +405,8 @@ class TransitionController:
         self.policy, self.veh, self.sp = policy, vehicle, sim_params
         self.tp, self.kp = transition, tracking
         self.mp = segment_params(minco, transition)
+        # Build or compile the CasADi cost of the two-piece segments now, not in a solve.
+        cost_backend(2 * self.mp.pieces_per_segment, self.mp)
         self.period = sim_params.control_period_s
         # One BLAS thread for the process, set once: L-BFGS-B's tiny dense algebra runs
         # several times slower when OpenBLAS spreads it over busy cores, and switching

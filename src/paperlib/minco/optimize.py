@@ -30,11 +30,12 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
 from paperlib.config import MincoParams
-from paperlib.minco import flatness
+from paperlib.minco import flatness, symbolic
 from paperlib.minco.minco import Minco, T_to_tau, basis, grad_tau, tau_to_T
 from paperlib.quad import Vehicle
 
@@ -173,6 +174,18 @@ def total_cost(
     return cost, gT_tot, gq
 
 
+def cost_backend(n_pieces: int, params: MincoParams) -> ca.Function | None:
+    """The CasADi cost function of ``params.backend`` for ``n_pieces`` (None: numpy).
+
+    Built (and, for ``compiled``, compiled or loaded) on the first call per process; a
+    caller that must not wait inside a solve (the transition) calls this beforehand.
+    """
+    if params.backend == "numpy":
+        return None
+    get = symbolic.compiled if params.backend == "compiled" else symbolic.cost_function
+    return get(n_pieces, params.samples_per_piece)
+
+
 def initial_durations(head: np.ndarray, tail: np.ndarray, waypoints: np.ndarray, speed: float):
     """Piece lengths over ``speed`` (at least 0.05 s): (M,) s."""
     pts = np.vstack([np.asarray(head)[0], np.reshape(waypoints, (-1, 3)), np.asarray(tail)[0]])
@@ -244,9 +257,21 @@ def optimize_time(
         q[free] = z[m:].reshape(-1, 3)
         return Minco.from_waypoints(head, tail, q.copy(), tau_to_T(z[:m]))
 
-    def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-        cost, gT, gq = total_cost(build(z), penalty, params)
-        return cost, np.concatenate([gT * grad_tau(z[:m]), gq[free].ravel()])
+    F = cost_backend(m, params)
+    if F is not None:  # the same cost as one CasADi function (minco.symbolic)
+        hd, tl = ca.DM(head), ca.DM(tail)
+        prm = ca.DM(symbolic.parameters(vehicle, params))
+
+        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
+            q[free] = z[m:].reshape(-1, 3)
+            J, gt, gq = F(z[:m], hd, tl, q, prm)
+            return float(J), np.concatenate([gt.full().ravel(), gq.full()[free].ravel()])
+
+    else:
+
+        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
+            cost, gT, gq = total_cost(build(z), penalty, params)
+            return cost, np.concatenate([gT * grad_tau(z[:m]), gq[free].ravel()])
 
     res = minimize(
         fun,
