@@ -10,7 +10,10 @@ directory's DVC hash (MD5 of the file list, as DVC computes it) with the lock's.
 means the TorchScript and ONNX files are identical and the checkpoint differs in its
 revision only. The ``dagger`` stage's checkpoint also stores each round's statistics,
 the planners' wall times among them, so its bytes never match: compare its numbers
-(``results/metrics/dagger.json``) instead. Writes ``results/metrics/reproduced.json``.
+(``results/metrics/dagger.json``) instead. The TorchScript file embeds the absolute paths
+of the checkout's and the venv's source files (debug information), so only a checkout at
+the lock's path can match; elsewhere compare ``train.json`` and ``train_history.csv``.
+Writes ``results/metrics/reproduced.json``.
 """
 
 from __future__ import annotations
