@@ -48,12 +48,10 @@ def _digest(a) -> str:
 def child(root: Path) -> dict:
     """The two computations, in this interpreter's environment."""
     import numpy as np
-    import torch
 
     from paperlib import config
     from paperlib.dagger.stage import _tasks, fly
     from paperlib.policy.export import NumpyPolicy
-    from paperlib.policy.network import WNCNet
     from paperlib.policy.train import load_checkpoint
 
     P = config.load(root / "params.yaml")
@@ -63,10 +61,26 @@ def child(root: Path) -> dict:
     z = np.random.default_rng(0).standard_normal((1000, model.cfg.n_in)).astype(np.float32)
     net_out = NumpyPolicy(model)(model.in_mean.numpy() + z * model.in_std.numpy())
 
+    return {
+        "dagger_round0_tasks": len(ids),
+        "dagger_round0_wp1_err_mean_m": repr(float(np.mean(fm.wp1_err_m))),
+        "dagger_round0_states_sha256": _digest(res.x),
+        "net_1000_inputs_sha256": _digest(net_out),
+        "torch_train_weights_sha256": torch_train_digest(model.cfg),
+    }
+
+
+def torch_train_digest(cfg) -> str:
+    """Part (c): SHA-256 prefix of a fresh ``WNCNet(cfg)`` after 30 epochs of Adam on
+    random data, one thread (only torch's kernels and MKL's GEMM decide it)."""
+    import torch
+
+    from paperlib.policy.network import WNCNet
+
     torch.manual_seed(0)
     torch.set_num_threads(1)
-    net = WNCNet(model.cfg)  # a fresh net of the pipeline's architecture
-    X, Y = torch.randn(4096, model.cfg.n_in), torch.randn(4096, 4)
+    net = WNCNet(cfg)  # a fresh net of the pipeline's architecture
+    X, Y = torch.randn(4096, cfg.n_in), torch.randn(4096, 4)
     opt = torch.optim.Adam(net.parameters(), 1e-3)
     for _ in range(30):
         for b in range(0, len(X), 512):
@@ -76,14 +90,7 @@ def child(root: Path) -> dict:
             )
             loss.backward()
             opt.step()
-    weights = torch.cat([p.detach().flatten() for p in net.parameters()]).numpy()
-    return {
-        "dagger_round0_tasks": len(ids),
-        "dagger_round0_wp1_err_mean_m": repr(float(np.mean(fm.wp1_err_m))),
-        "dagger_round0_states_sha256": _digest(res.x),
-        "net_1000_inputs_sha256": _digest(net_out),
-        "torch_train_weights_sha256": _digest(weights),
-    }
+    return _digest(torch.cat([p.detach().flatten() for p in net.parameters()]).numpy())
 
 
 def main() -> None:
