@@ -6,9 +6,9 @@ trajectory amplifies a last-bit difference, so DAgger relabels other states and 
 another net (README: Reproducibility). On x86-64 with AVX2 and FMA, :data:`PINS` tells
 every library to take its AVX2 path and OpenBLAS one thread, so that such CPUs compute
 the same numbers: AMD ones do (Zen 1 and Zen 3, README); on Intel ones torch's MKL runs
-other GEMM code whatever the environment says (``benchmarks/mkl_branches.py``). The pins are environment
-variables read when each library loads, so they live in the kernel spec that papermill
-starts (``make env`` runs ``python -m paperlib.numerics``), not in the code.
+other GEMM code whatever the environment says (``benchmarks/mkl_branches.py``). The pins
+are environment variables read when each library loads, so they live in the kernel spec
+that papermill starts (``make env`` runs ``python -m paperlib.numerics``), not in the code.
 """
 
 from __future__ import annotations
