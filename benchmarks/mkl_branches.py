@@ -32,10 +32,9 @@ BRANCHES = ("AUTO", "AVX512", "AVX2,STRICT", "AVX", "SSE4_2", "COMPATIBLE")
 
 def settings() -> dict[str, dict[str, str]]:
     """The pins, then the pins with one other ``MKL_CBWR`` branch each."""
-    out = {"pinned": dict(PINS), "pinned, no MKL_CBWR": {**PINS}}
-    del out["pinned, no MKL_CBWR"]["MKL_CBWR"]
-    out |= {f"pinned, MKL_CBWR={b}": {**PINS, "MKL_CBWR": b} for b in BRANCHES}
-    return out
+    no_cbwr = {k: v for k, v in PINS.items() if k != "MKL_CBWR"}
+    out = {"pinned": dict(PINS), "pinned, no MKL_CBWR": no_cbwr}
+    return out | {f"pinned, MKL_CBWR={b}": {**PINS, "MKL_CBWR": b} for b in BRANCHES}
 
 
 def child(params: Path) -> str:
