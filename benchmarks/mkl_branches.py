@@ -57,7 +57,7 @@ def main() -> None:
         return
     ref_file = json.loads(Path(args.reference).read_text())
     ref = ref_file["runs"]["pinned"]["torch_train_weights_sha256"]
-    base = {k: v for k, v in os.environ.items() if k not in PINS and k != "MKL_CBWR"}
+    base = {k: v for k, v in os.environ.items() if k not in PINS}
     runs = {}
     for name, env in settings().items():
         cmd = [sys.executable, __file__, "--child", "--params", args.params]
