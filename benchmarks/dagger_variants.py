@@ -1,6 +1,7 @@
 """Two variants of the final net, against it, on the held-out tasks (README: DAgger).
 
     python benchmarks/dagger_variants.py braking --radius 3.0      # ~12 min here
+    python benchmarks/dagger_variants.py approach --radius 2.0     # ~12 min here
     python benchmarks/dagger_variants.py aggregate --hidden 256,256,256   # ~1 h here
 
 ``braking``: a fourth DAgger round whose visits come only from the braking phase. The
@@ -9,6 +10,12 @@ final net (``models/``) flies the first ``dagger.n_tasks`` dataset tasks alone;
 (as :func:`paperlib.dagger.relabel.visited_states` decides it) and within ``--radius`` of
 wp2, up to 0.3 s after the arrival; the planner relabels them (``plan_visits``, resumable
 under ``--work``) and the net is fine-tuned from its weights on all pairs, like a round.
+
+``approach``: the same, with the visits drawn on the first approach to wp1 instead: the
+instants within ``--radius`` of wp1 up to the flight's first closest approach (the first
+local minimum of the distance below 1.5 m), wp1 not yet passed. A first approach that
+misses the pass radius makes the switched net turn back for wp1 (a loop; README:
+Evaluation), so these visits aim at the pass itself.
 
 ``aggregate``: a net of ``--hidden`` widths trained from scratch (``train`` settings) on
 the dataset's pairs and every round's relabelled pairs under ``data/dagger`` together.
@@ -39,16 +46,23 @@ from paperlib.policy.passing import passed_along
 from paperlib.policy.stage import CHECKPOINT, configs, export_model, load_pairs, switch_radius
 from paperlib.policy.train import load_checkpoint, train
 from planner import machine
+from wp1_loops import first_approach, loop_stats
 
 ROOT = Path(__file__).resolve().parents[1]
 STREAM_BRAKING = 99  #: RNG stream of the braking-phase draws (not used by the pipeline)
+STREAM_APPROACH = 98  #: RNG stream of the wp1-approach draws (not used by the pipeline)
 KEYS = ("success_rate", "hover_held_rate", "wp1_within_rate", "arrival_rate", "tf_ratio")
 
 
-def braking_visits(P: config.Params, model, ids: list[int], radius: float, per: int) -> list:
-    """Visits of the net's flights after wp1 was passed, within ``radius`` of wp2."""
+def phase_visits(
+    P: config.Params, model, ids: list[int], phase: str, radius: float, per: int
+) -> list:
+    """Visits of the net's flights in one phase: ``braking`` (wp1 passed, within ``radius``
+    of wp2, up to 0.3 s after the arrival) or ``approach`` (within ``radius`` of wp1, up to
+    the first closest approach, not yet passed)."""
     res, fm, wp1, wp2, _ = fly(P, model, ids)
     rate = rl.planner_rate_bound(P)
+    stream = STREAM_BRAKING if phase == "braking" else STREAM_APPROACH
     out = []
     for b, task in enumerate(ids):
         t_end = fm.tf_s[b] + 0.3 if np.isfinite(fm.tf_s[b]) else res.t[-1]
@@ -56,15 +70,21 @@ def braking_visits(P: config.Params, model, ids: list[int], radius: float, per: 
         d1 = np.linalg.norm(p - wp1[b], axis=-1)
         passed = passed_along(d1, P.train.pass_radius_m)
         closest = np.minimum.accumulate(d1)
-        cand = np.where(passed & (np.linalg.norm(p - wp2[b], axis=-1) <= radius))[0]
-        rng = np.random.default_rng([P.seed, STREAM_BRAKING, int(task)])
+        if phase == "braking":
+            cand = np.where(passed & (np.linalg.norm(p - wp2[b], axis=-1) <= radius))[0]
+        else:
+            upto = np.arange(len(d1)) <= first_approach(d1)
+            cand = np.where(~passed & upto & (d1 <= radius))[0]
+        rng = np.random.default_rng([P.seed, stream, int(task)])
         for k in np.sort(rng.choice(cand, size=min(per, len(cand)), replace=False)):
             x = res.x[b, k].copy()
             if not np.all(np.isfinite(x)):
                 continue
             x[quad.Q] /= np.linalg.norm(x[quad.Q])
             x[quad.W] = np.clip(x[quad.W], -rate, rate)
-            v = rl.Visit(int(task), float(res.t[k]), x, wp1[b], wp2[b], True, None, closest[k])
+            v = rl.Visit(
+                int(task), float(res.t[k]), x, wp1[b], wp2[b], bool(passed[k]), None, closest[k]
+            )
             out.append(v)
     return out
 
@@ -99,14 +119,19 @@ def evaluate(P: config.Params, bench: Path, model_dir: Path) -> dict:
         "alone": {k: (m["net_alone"] if m["terminal_hold"] else m)[k] for k in KEYS},
         "track7_errors_m": f.errors_m.tolist(),
         "track7_emax_m": f.emax_m,
+        "wp1_loops": loop_stats(P, bench, model_dir),
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("variant", choices=("braking", "aggregate"))
-    ap.add_argument("--radius", type=float, default=3.0, help="braking: visits this near wp2")
-    ap.add_argument("--per-flight", type=int, default=2, help="braking: visits per flight")
+    ap.add_argument("variant", choices=("braking", "approach", "aggregate"))
+    ap.add_argument(
+        "--radius", type=float, default=3.0, help="braking, approach: visits this near wp2, wp1"
+    )
+    ap.add_argument(
+        "--per-flight", type=int, default=2, help="braking, approach: visits per flight"
+    )
     ap.add_argument("--hidden", default="256,256,256", help="aggregate: hidden widths")
     ap.add_argument("--model", default=str(ROOT / "models"), help="the baseline net")
     ap.add_argument("--data", default=str(ROOT / "data/cpc_dataset"))
@@ -120,10 +145,10 @@ def main() -> None:
     data, dagger, bench = Path(a.data), Path(a.dagger), Path(a.bench)
     base, ck = load_checkpoint(Path(a.model) / CHECKPOINT)
     net, cfg = configs(P)
-    if a.variant == "braking":
-        name = f"braking_r{a.radius:g}"
+    if a.variant in ("braking", "approach"):
+        name = f"{a.variant}_r{a.radius:g}"
         work = Path(a.work) / name
-        visits = braking_visits(P, base, _tasks(P, data), a.radius, a.per_flight)
+        visits = phase_visits(P, base, _tasks(P, data), a.variant, a.radius, a.per_flight)
         di, do, log = plan_visits(P, visits, work / "plans")
         ti, to, vi, vo = all_pairs(P, data, dagger, [(di, do, log)])
         cfg = replace(cfg, epochs=P.dagger.epochs, lr=P.dagger.lr)

@@ -1,0 +1,119 @@
+"""Loops back to wp1: held-out flights whose first approach misses the pass radius.
+
+    python benchmarks/wp1_loops.py [--model models] [--bench data/sim_compare]   # ~1 min
+
+With ``train.switch_after_pass`` the net's first target is wp2 only once wp1 counts as
+passed (closest approach within ``train.pass_radius_m``). A flight whose first approach
+misses that radius keeps wp1 as its target and, DAgger having taught it to, turns back
+for a second pass: it may still succeed, late. This flies the ``sim_compare`` tasks
+(planned under ``--bench`` by the stage) with the net alone, as the stage does, and
+splits them by their first approach to wp1 (the first local minimum of the distance
+below 1.5 m): how many miss the radius, how many of those come back closer, and the
+t_f ratio and success with and without those loops. ``--online-radius`` flies the same
+net again with the controller's pass radius widened (``pass_radius_m`` of the policy, the
+net's training unchanged): a first approach within it no longer loops. Writes
+``results/metrics/wp1_loops.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from paperlib import config, quad
+from paperlib.dataset import read_dataset, trajectories
+from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
+from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.policy.stage import CHECKPOINT
+from planner import machine
+
+ROOT = Path(__file__).resolve().parents[1]
+NEAR_M = 1.5  #: a local minimum of the distance to wp1 below this is an approach, m
+
+
+def first_approach(d1: np.ndarray) -> int:
+    """Index of a flight's first closest approach to wp1: the first local minimum of the
+    distances ``d1`` (n,) below :data:`NEAR_M` (the last instant if there is none)."""
+    k = np.nonzero((d1[1:-1] <= d1[:-2]) & (d1[1:-1] < d1[2:]) & (d1[1:-1] < NEAR_M))[0]
+    return int(k[0]) + 1 if len(k) else len(d1) - 1
+
+
+def loop_stats(
+    P: config.Params, bench: Path, model_dir: Path, online_radius_m: float | None = None
+) -> dict:
+    """First-approach misses and loops of the net alone on the planned held-out tasks;
+    ``online_radius_m``: the controller's pass radius (None: the net's own)."""
+    trajs = trajectories(read_dataset(bench))
+    ids = sorted(trajs)
+    policy, ck = load_policy(model_dir)
+    if online_radius_m is not None:
+        policy.pass_radius_m = online_radius_m
+    starts = np.stack([trajs[i].task.start for i in ids])
+    wp1 = np.stack([trajs[i].task.waypoints[0] for i in ids])
+    wp2 = np.stack([trajs[i].task.waypoints[1] for i in ids])
+    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    veh = P.vehicle.to_vehicle()
+    res, fm, _ = fly_two_waypoint(
+        policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s, settle_s=P.hold.check_s
+    )
+    cpc_tf = np.array([planned_metrics(trajs[i], veh, sp.arrival_radius_m).tf_s[0] for i in ids])
+    r = P.sim_compare.success_wp1_radius_m
+    first = np.empty(len(ids))
+    for b in range(len(ids)):
+        d1 = np.linalg.norm(res.x[b, :, quad.P] - wp1[b], axis=-1)
+        first[b] = d1[first_approach(d1)]
+    miss = first > P.train.pass_radius_m
+    loop = miss & (fm.wp1_err_m < first - 0.02)
+    ratio = fm.tf_s / cpc_tf
+    ok = fm.success(r, P.hold.check_radius_m)
+
+    def mean(a: np.ndarray) -> float:
+        a = a[np.isfinite(a)]
+        return float(a.mean()) if len(a) else float("nan")
+
+    excess = np.nan_to_num(fm.tf_s - cpc_tf)
+    return {
+        "n_tasks": len(ids),
+        "first_approach_m_median": float(np.median(first)),
+        "first_approach_m_p95": float(np.percentile(first, 95)),
+        "first_approach_miss_rate": float(miss.mean()),
+        "loop_rate": float(loop.mean()),
+        "loops_succeeding": int((loop & ok).sum()),
+        "tf_ratio_mean": mean(ratio),
+        "tf_ratio_mean_without_loops": mean(ratio[~loop]),
+        "tf_ratio_mean_of_loops": mean(ratio[loop]),
+        "excess_tf_s_share_of_loops": float(excess[loop].sum() / excess.sum()),
+        "success_rate": float(ok.mean()),
+        "success_rate_without_loops": float(ok[~loop].mean()),
+        "wp1_within_rate": float((fm.wp1_err_m <= r).mean()),
+        "arrival_rate": float(np.isfinite(fm.tf_s).mean()),
+        "controller_pass_radius_m": policy.pass_radius_m,
+        "model_sha256": hashlib.sha256((model_dir / CHECKPOINT).read_bytes()).hexdigest(),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=str(ROOT / "models"))
+    ap.add_argument("--bench", default=str(ROOT / "data/sim_compare"), help="planned tasks")
+    ap.add_argument("--params", default=str(ROOT / "params.yaml"))
+    ap.add_argument("--online-radius", type=float, nargs="*", default=[0.5, 0.75, 1.0])
+    ap.add_argument("--out", default=str(ROOT / "results/metrics/wp1_loops.json"))
+    a = ap.parse_args()
+    P = config.load(a.params)
+    bench, model = Path(a.bench), Path(a.model)
+    out = {
+        **loop_stats(P, bench, model),
+        "online_radius": [loop_stats(P, bench, model, r) for r in a.online_radius],
+        "machine": machine(),
+    }
+    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
