@@ -9,7 +9,8 @@ for a second pass: it may still succeed, late. This flies the ``sim_compare`` ta
 (planned under ``--bench`` by the stage) with the net alone, as the stage does, and
 splits them by their first approach to wp1 (the first local minimum of the distance
 below 1.5 m): how many miss the radius, how many of those come back closer, and the
-t_f ratio and success with and without those loops. ``--online-radius`` flies the same
+t_f ratio (the stage's: mean net t_f over mean planned t_f, arrived flights) and success
+with and without those loops. ``--online-radius`` flies the same
 net again with the controller's pass radius widened (``pass_radius_m`` of the policy, the
 net's training unchanged): a first approach within it no longer loops. Writes
 ``results/metrics/wp1_loops.json``.
@@ -68,12 +69,13 @@ def loop_stats(
         first[b] = d1[first_approach(d1)]
     miss = first > P.train.pass_radius_m
     loop = miss & (fm.wp1_err_m < first - 0.02)
-    ratio = fm.tf_s / cpc_tf
     ok = fm.success(r, P.hold.check_radius_m)
+    arrived = np.isfinite(fm.tf_s)
 
-    def mean(a: np.ndarray) -> float:
-        a = a[np.isfinite(a)]
-        return float(a.mean()) if len(a) else float("nan")
+    def ratio(sel: np.ndarray) -> float:
+        """The stage's t_f ratio (mean net t_f / mean planned t_f) over arrived ``sel``."""
+        sel = sel & arrived
+        return float(fm.tf_s[sel].mean() / cpc_tf[sel].mean()) if sel.any() else float("nan")
 
     excess = np.nan_to_num(fm.tf_s - cpc_tf)
     return {
@@ -83,9 +85,9 @@ def loop_stats(
         "first_approach_miss_rate": float(miss.mean()),
         "loop_rate": float(loop.mean()),
         "loops_succeeding": int((loop & ok).sum()),
-        "tf_ratio_mean": mean(ratio),
-        "tf_ratio_mean_without_loops": mean(ratio[~loop]),
-        "tf_ratio_mean_of_loops": mean(ratio[loop]),
+        "tf_ratio": ratio(np.ones(len(ids), bool)),
+        "tf_ratio_without_loops": ratio(~loop),
+        "tf_ratio_of_loops": ratio(loop),
         "excess_tf_s_share_of_loops": float(excess[loop].sum() / excess.sum()),
         "success_rate": float(ok.mean()),
         "success_rate_without_loops": float(ok[~loop].mean()),
