@@ -1,7 +1,7 @@
-"""Two variants of the final net, against it, on the held-out tasks (README: DAgger).
+"""Variants of the final net, against it, on the held-out tasks (README: Results).
 
     python benchmarks/dagger_variants.py braking --radius 3.0      # ~12 min here
-    python benchmarks/dagger_variants.py approach --radius 2.0     # ~12 min here
+    python benchmarks/dagger_variants.py approach --radius 2.0     # ~30 min here
     python benchmarks/dagger_variants.py aggregate --hidden 256,256,256   # ~1 h here
 
 ``braking``: a fourth DAgger round whose visits come only from the braking phase. The
@@ -14,8 +14,8 @@ under ``--work``) and the net is fine-tuned from its weights on all pairs, like 
 ``approach``: the same, with the visits drawn on the first approach to wp1 instead: the
 instants within ``--radius`` of wp1 up to the flight's first closest approach (the first
 local minimum of the distance below 1.5 m), wp1 not yet passed. A first approach that
-misses the pass radius makes the switched net turn back for wp1 (a loop; README:
-Evaluation), so these visits aim at the pass itself.
+misses the pass radius makes the switched net turn back for wp1 (a loop; README: Results,
+where the mean t_f goes), so these visits aim at the pass itself.
 
 ``aggregate``: a net of ``--hidden`` widths trained from scratch (``train`` settings) on
 the dataset's pairs and every round's relabelled pairs under ``data/dagger`` together.
