@@ -92,7 +92,7 @@ def loop_stats(
         "success_rate": float(ok.mean()),
         "success_rate_without_loops": float(ok[~loop].mean()),
         "wp1_within_rate": float((fm.wp1_err_m <= r).mean()),
-        "arrival_rate": float(np.isfinite(fm.tf_s).mean()),
+        "arrival_rate": float(arrived.mean()),
         "controller_pass_radius_m": policy.pass_radius_m,
         "model_sha256": hashlib.sha256((model_dir / CHECKPOINT).read_bytes()).hexdigest(),
     }
