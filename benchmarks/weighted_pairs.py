@@ -1,0 +1,103 @@
+"""A loss weighted towards the last instants before wp1 and wp2, through train and DAgger.
+
+    python benchmarks/weighted_pairs.py --window 0.3 --weight 4    # ~1.5 h here
+
+The held-out losses are a first approach that misses wp1's pass radius (then a loop
+back) and an arrival at wp2 too fast to hold the hover (README: Results, where the mean
+t_f goes). Both are the last instants before a waypoint, a small share of the pairs.
+This trains the net as the ``train`` stage does (:func:`run_train`, ``train`` settings)
+with each training pair whose time lies in the last ``--window`` seconds before its
+plan's wp1 time or its final time counted ``--weight`` times (the MSE weighted by
+repetition: the extra copies are passed as ``extra`` pairs; the validation split is the
+stage's), then runs the ``dagger`` stage's rounds (:func:`run_dagger`) from that net with
+the same extra pairs (the relabelled pairs are not weighted). Both nets and the
+pipeline's (``--model``) are flown on the ``sim_compare`` tasks (with the hold and
+alone), on track7 with the transition, and by ``wp1_loops``. Nothing of the pipeline is
+touched: nets, plans and stage reports go under ``--work``. Writes
+``results/metrics/weighted_pairs.json`` (or ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dagger_variants import evaluate
+from paperlib import config
+from paperlib.dagger.stage import run_dagger
+from paperlib.dataset import read_dataset
+from paperlib.policy.stage import load_pairs, run_train, switch_radius
+from planner import machine
+from wp1_loops import loop_stats
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def near_waypoints(pairs: Path, data: Path, window_s: float) -> np.ndarray:
+    """(n,) bool: the pairs of ``pairs`` whose time lies in the last ``window_s`` seconds
+    before their plan's wp1 time or its final time."""
+    df = pd.read_parquet(pairs, columns=["task", "t_s"])
+    tasks = read_dataset(data).tasks.set_index("task")
+    t1 = tasks["wp1_time_s"].reindex(df["task"]).to_numpy()
+    tf = tasks["t_final_s"].reindex(df["task"]).to_numpy()
+    t = df["t_s"].to_numpy()
+    return ((t >= t1 - window_s) & (t < t1)) | ((t >= tf - window_s) & (t < tf))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--window", type=float, default=0.3, help="seconds before each waypoint")
+    ap.add_argument("--weight", type=int, default=4, help="weight of those pairs (copies)")
+    ap.add_argument("--model", default=str(ROOT / "models"), help="the pipeline's net")
+    ap.add_argument("--data", default=str(ROOT / "data/cpc_dataset"))
+    ap.add_argument("--bench", default=str(ROOT / "data/sim_compare"), help="planned tasks")
+    ap.add_argument("--work", default=str(ROOT / "data/weighted_pairs"))
+    ap.add_argument("--params", default=str(ROOT / "params.yaml"))
+    ap.add_argument("--out", default=str(ROOT / "results/metrics/weighted_pairs.json"))
+    a = ap.parse_args()
+    if a.window <= 0 or a.weight < 2:
+        ap.error("--window must be positive and --weight at least 2")
+    P = config.load(a.params)
+    data, work, bench = Path(a.data), Path(a.work), Path(a.bench)
+    train_file = data / "pairs" / "train.parquet"
+    near = near_waypoints(train_file, data, a.window)
+    xi, yo = load_pairs(train_file, pass_radius_m=switch_radius(P))
+    copies = a.weight - 1
+    extra = (
+        (np.tile(xi[near], (copies, 1)), np.tile(yo[near], (copies, 1))),
+        (np.zeros((0, xi.shape[1]), np.float32), np.zeros((0, yo.shape[1]), np.float32)),
+    )
+    _, train_m = run_train(P, data / "pairs", work / "models_bc", work / "results", extra=extra)
+    dagger_m = run_dagger(
+        P,
+        data,
+        work / "models_bc",
+        work / "models",
+        work / "dagger",
+        work / "results",
+        extra=extra,
+    )
+    out = {
+        "window_s": a.window,
+        "weight": a.weight,
+        "train_pairs": len(xi),
+        "weighted_pairs": int(near.sum()),
+        "weighted_share": float(near.mean()),
+        "train": train_m,
+        "dagger": {k: v for k, v in dagger_m.items() if k != "per_round"},
+        "dagger_rounds": dagger_m["per_round"],
+        "bc_net_alone_wp1_loops": loop_stats(P, bench, work / "models_bc"),
+        "weighted_net": evaluate(P, bench, work / "models"),
+        "pipeline_net": evaluate(P, bench, Path(a.model)),
+        "machine": machine(),
+    }
+    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
