@@ -119,6 +119,7 @@ def evaluate(P: config.Params, bench: Path, model_dir: Path) -> dict:
         "alone": {k: (m["net_alone"] if m["terminal_hold"] else m)[k] for k in KEYS},
         "track7_errors_m": f.errors_m.tolist(),
         "track7_emax_m": f.emax_m,
+        "track7_tf_s": float(f.tf_s),
         "wp1_loops": loop_stats(P, bench, model_dir),
     }
 
