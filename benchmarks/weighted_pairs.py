@@ -1,6 +1,8 @@
 """A loss weighted towards the last instants before wp1 and wp2, through train and DAgger.
 
     python benchmarks/weighted_pairs.py --window 0.3 --weight 4    # ~1.5 h here
+    python benchmarks/weighted_pairs.py --seed 1 --bc-only --work data/weighted_pairs_s1 \
+        --out results/metrics/weighted_pairs_bc_seed1.json        # ~15 min: train only
 
 The held-out losses are a first approach that misses wp1's pass radius (then a loop
 back) and an arrival at wp2 too fast to hold the hover (README: Results, where the mean
@@ -13,7 +15,10 @@ stage's), then runs the ``dagger`` stage's rounds (:func:`run_dagger`) from that
 the same extra pairs (the relabelled pairs are not weighted). Both nets and the
 pipeline's (``--model``) are flown on the ``sim_compare`` tasks (with the hold and
 alone), on track7 with the transition, and by ``wp1_loops``. Nothing of the pipeline is
-touched: nets, plans and stage reports go under ``--work``. Writes
+touched: nets, plans and stage reports go under ``--work``. ``--bc-only`` stops after
+``train`` (its net flown by ``wp1_loops`` alone); with it, ``--seed`` changes the training
+RNG (the pairs files fix the split; DAgger's tasks and split come from ``seed``, so not
+without it). Writes
 ``results/metrics/weighted_pairs.json`` (or ``--out``).
 """
 
@@ -51,17 +56,23 @@ def near_waypoints(pairs: Path, data: Path, window_s: float) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window", type=float, default=0.3, help="seconds before each waypoint")
-    ap.add_argument("--weight", type=int, default=4, help="weight of those pairs (copies)")
+    ap.add_argument("--weight", type=int, default=4, help="their weight (copies; 1: the stage)")
     ap.add_argument("--model", default=str(ROOT / "models"), help="the pipeline's net")
     ap.add_argument("--data", default=str(ROOT / "data/cpc_dataset"))
     ap.add_argument("--bench", default=str(ROOT / "data/sim_compare"), help="planned tasks")
     ap.add_argument("--work", default=str(ROOT / "data/weighted_pairs"))
     ap.add_argument("--params", default=str(ROOT / "params.yaml"))
+    ap.add_argument("--seed", type=int, default=None, help="training seed (default: seed)")
+    ap.add_argument("--bc-only", action="store_true", help="stop after train: no DAgger")
     ap.add_argument("--out", default=str(ROOT / "results/metrics/weighted_pairs.json"))
     a = ap.parse_args()
-    if a.window <= 0 or a.weight < 2:
-        ap.error("--window must be positive and --weight at least 2")
+    if a.window <= 0 or a.weight < 1:
+        ap.error("--window must be positive and --weight at least 1 (1: unweighted)")
+    if a.seed is not None and not a.bc_only:  # DAgger's tasks and split come from seed
+        ap.error("--seed needs --bc-only")
     P = config.load(a.params)
+    if a.seed is not None:  # the training RNG only: the pairs files hold the split
+        P = P.model_copy(update={"seed": a.seed})
     data, work, bench = Path(a.data), Path(a.work), Path(a.bench)
     train_file = data / "pairs" / "train.parquet"
     near = near_waypoints(train_file, data, a.window)
@@ -72,29 +83,33 @@ def main() -> None:
         (np.zeros((0, xi.shape[1]), np.float32), np.zeros((0, yo.shape[1]), np.float32)),
     )
     _, train_m = run_train(P, data / "pairs", work / "models_bc", work / "results", extra=extra)
-    dagger_m = run_dagger(
-        P,
-        data,
-        work / "models_bc",
-        work / "models",
-        work / "dagger",
-        work / "results",
-        extra=extra,
-    )
     out = {
         "window_s": a.window,
         "weight": a.weight,
+        "seed": P.seed,
         "train_pairs": len(xi),
         "weighted_pairs": int(near.sum()),
         "weighted_share": float(near.mean()),
         "train": train_m,
-        "dagger": {k: v for k, v in dagger_m.items() if k != "per_round"},
-        "dagger_rounds": dagger_m["per_round"],
         "bc_net_alone_wp1_loops": loop_stats(P, bench, work / "models_bc"),
-        "weighted_net": evaluate(P, bench, work / "models"),
-        "pipeline_net": evaluate(P, bench, Path(a.model)),
-        "machine": machine(),
     }
+    if not a.bc_only:
+        dagger_m = run_dagger(
+            P,
+            data,
+            work / "models_bc",
+            work / "models",
+            work / "dagger",
+            work / "results",
+            extra=extra,
+        )
+        out |= {
+            "dagger": {k: v for k, v in dagger_m.items() if k != "per_round"},
+            "dagger_rounds": dagger_m["per_round"],
+            "weighted_net": evaluate(P, bench, work / "models"),
+            "pipeline_net": evaluate(P, bench, Path(a.model)),
+        }
+    out["machine"] = machine()
     Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out, indent=2))
 
