@@ -18,8 +18,7 @@ alone), on track7 with the transition, and by ``wp1_loops``. Nothing of the pipe
 touched: nets, plans and stage reports go under ``--work``. ``--bc-only`` stops after
 ``train`` (its net flown by ``wp1_loops`` alone); with it, ``--seed`` changes the training
 RNG (the pairs files fix the split; DAgger's tasks and split come from ``seed``, so not
-without it). Writes
-``results/metrics/weighted_pairs.json`` (or ``--out``).
+without it). Writes ``results/metrics/weighted_pairs.json`` (or ``--out``).
 """
 
 from __future__ import annotations
