@@ -125,7 +125,7 @@ hold:                           # terminal hover hold: the tracking controller t
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s
-  v_out_m_s: 3.5                # speed criterion: leave it where the predicted speed exceeds this, m/s
+  v_out_m_s: 7.0                # speed criterion: leave it where the predicted speed exceeds this, at the latest at transition.exit_reach (3.5: track7 4.91 s; README: transition exit), m/s
   a_in_m_s2: 6.0                # acceleration criterion (paper: 'opposite direction'): enter when |a| drops below this, m/s^2
   a_out_m_s2: 18.0              # acceleration criterion: leave where the predicted |a| exceeds this, m/s^2
   opposite_by: speed            # criterion of 'opposite direction' turns: acceleration (paper) | speed (README: transition criteria)

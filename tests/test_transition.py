@@ -9,15 +9,20 @@ import pytest
 
 from paperlib import quad
 from paperlib.control.transition import (
+    RETRY_EXCESS,
     StopAndGoController,
     TransitionController,
     Turn,
     by_speed,
     classify_track,
     classify_turn,
+    exit_reach,
     guess_durations,
     model_acceleration,
+    plan_segment,
+    predict_exit,
     predict_forward,
+    segment_params,
 )
 from paperlib.evaluation.tracks import TRACK7_WAYPOINTS
 
@@ -308,3 +313,66 @@ def test_transition_cost_backends_fly_the_same_flight(params, monkeypatch, tmp_p
         assert a.t_in == b.t_in
         np.testing.assert_allclose(a.minco.durations, b.minco.durations, rtol=1e-5)
     np.testing.assert_allclose(rc.positions, rn.positions, atol=1e-4)
+
+
+def test_exit_reach_takes_the_binding_rule() -> None:
+    assert exit_reach(3.0) == pytest.approx(1.5)  # half the leg
+    assert exit_reach(1.2) == pytest.approx(0.4)  # the net keeps its last 0.8 m
+    assert exit_reach(0.9) == pytest.approx(0.18)  # a fifth of a short leg
+
+
+@pytest.mark.parametrize("leg", [3.0, 1.2])
+def test_exit_is_held_back_where_v_out_comes_late(params, leg: float) -> None:
+    """With a ``v_out`` the rollout never reaches, ``p_out`` is the first instant at
+    :func:`exit_reach` along the leg: the net is handed back before the next waypoint."""
+    tp = params.transition.model_copy(update={"v_out_m_s": 50.0})
+    hover_at, wp1 = np.array([0.0, 0, 1]), np.array([leg, 0, 1])
+    ex = predict_exit(
+        standin_policy, VEH, params.sim, hover_at, wp1, np.array([leg, 1.0, 1]), Turn.SAME, tp
+    )
+    d = np.linalg.norm(ex.p - hover_at)
+    step = np.linalg.norm(ex.v) * params.sim.control_period_s
+    assert exit_reach(leg) <= d <= exit_reach(leg) + step
+    assert 0.5 < np.linalg.norm(ex.v) < tp.v_out_m_s and ex.v[0] > 0
+
+
+# A head state the flower reached at ``v_out`` 5 m/s (README: transition exit): from
+# ``guess_durations`` L-BFGS stops in a segment that loops for 11 s to keep its limits.
+LOOP_HEAD = np.array(
+    [[0.3576, 1.5905, 1.1375], [-2.8074, -1.5107, 0.273], [5.6182, 16.4778, 3.1689]]
+)
+LOOP_TAIL = np.array(
+    [[-0.4839, 1.9017, 1.2356], [-1.0954, -3.8394, -0.3245], [-1.4607, 0.0652, -6.5553]]
+)
+LOOP_VIA = np.array([[-0.3558, 2.4746, 1.2]])
+
+
+def _excess(info: dict, traj, rho: float) -> float:
+    return info["cost"] / (rho * traj.total_time) - 1.0
+
+
+def test_plan_segment_restarts_out_of_a_looping_local_minimum(params) -> None:
+    from paperlib.minco import optimize_time
+
+    veh, mp = params.vehicle.to_vehicle(), segment_params(params.minco, params.transition)
+    g = guess_durations(LOOP_HEAD, LOOP_TAIL, LOOP_VIA)
+    bad, info0 = optimize_time(LOOP_HEAD, LOOP_TAIL, LOOP_VIA, veh, mp, durations0=g)
+    assert _excess(info0, bad, mp.rho) > RETRY_EXCESS and bad.total_time > 5.0  # the trap
+    traj, info = plan_segment(LOOP_HEAD, LOOP_TAIL, LOOP_VIA, veh, mp)
+    assert info["restarts"] == 1 and info["cost"] < info0["cost"]
+    assert _excess(info, traj, mp.rho) < RETRY_EXCESS and traj.total_time < 2.0
+    np.testing.assert_allclose(traj.pos(traj.durations[0]), LOOP_VIA[0], atol=1e-9)
+    np.testing.assert_allclose(traj.pos(traj.total_time), LOOP_TAIL[0], atol=1e-9)
+
+
+def test_plan_segment_keeps_a_feasible_first_solve(params) -> None:
+    from paperlib.minco import optimize_time
+
+    veh, mp = params.vehicle.to_vehicle(), segment_params(params.minco, params.transition)
+    head = np.array([[0, 0, 1.0], [3, 0, 0], [0, 0, 0]])
+    tail = np.array([[3, 0.5, 1.0], [3, 0, 0], [0, 0, 0]])
+    via = np.array([[1.5, 0.3, 1.0]])
+    ref, _ = optimize_time(head, tail, via, veh, mp, durations0=guess_durations(head, tail, via))
+    traj, info = plan_segment(head, tail, via, veh, mp)
+    assert info["restarts"] == 0
+    np.testing.assert_allclose(traj.durations, ref.durations)

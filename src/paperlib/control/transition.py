@@ -31,6 +31,19 @@ from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.minco import Minco, optimize_time
 from paperlib.minco.optimize import cost_backend
 
+#: ``p_out`` lies at most this share of the way from the transition's waypoint to the
+#: next one (:func:`predict_exit`), ...
+EXIT_MAX_SHARE = 0.5
+#: ... and leaves the net at least this much of that leg to fly, m (short legs: the
+#: flower's petals) ...
+EXIT_NET_RUN_M = 0.8
+#: ... but lies at least this share of the way (legs shorter than ~1 m).
+EXIT_MIN_SHARE = 0.2
+#: A planned segment whose energy and penalties cost more than this share of its time
+#: cost ``rho T`` (0.01-0.03 when it is feasible) is planned once more from durations
+#: twice the guess, and the cheaper of the two is flown (:func:`plan_segment`).
+RETRY_EXCESS = 0.1
+
 
 class Turn(Enum):
     """Kind of the flight through ``wp_2`` between ``wp_1`` and ``wp_3`` (paper Sec. II-E)."""
@@ -230,6 +243,17 @@ class ExitPoint:
         return np.stack([self.p, self.v, self.a])
 
 
+def exit_reach(leg_m: float) -> float:
+    """Farthest ``p_out`` from the transition's waypoint on a leg of ``leg_m`` to the next, m.
+
+    ``max(min(EXIT_MAX_SHARE * leg, leg - EXIT_NET_RUN_M), EXIT_MIN_SHARE * leg)``: with a
+    high ``v_out`` the exit moves out along the net's rollout, which gives the segment
+    room to keep its speed through a sharp turn (track7), but past this the net would be
+    handed back too close to the waypoint it must pass (README: transition exit).
+    """
+    return max(min(EXIT_MAX_SHARE * leg_m, leg_m - EXIT_NET_RUN_M), EXIT_MIN_SHARE * leg_m)
+
+
 def predict_exit(
     policy: Policy,
     vehicle: quad.Vehicle,
@@ -244,15 +268,23 @@ def predict_exit(
     """Roll the net out from hover at ``hover_at`` towards ``(wp1, wp2)``; find ``p_out``.
 
     ``p_out`` is the first control instant where the speed exceeds ``v_out`` or the
-    acceleration magnitude exceeds ``a_out`` (:func:`by_speed` of ``turn``). The
-    rollout is one vehicle in :func:`paperlib.sim.simulate` with ``sim_params`` (pass the
-    flight's own, delay included, so the hand-back sees what the net saw in the rollout).
+    acceleration magnitude exceeds ``a_out`` (:func:`by_speed` of ``turn``), and at the
+    latest where the rollout is :func:`exit_reach` from ``hover_at`` (so that the net,
+    not the segment, passes ``wp1``). The rollout is one vehicle in
+    :func:`paperlib.sim.simulate` with ``sim_params`` (pass the flight's own, delay
+    included, so the hand-back sees what the net saw in the rollout).
     """
     t0 = time.perf_counter()
     ctrl = WNCNetController(policy, vehicle, wp1, wp2)
+    start = np.asarray(hover_at, dtype=float)
+    reach = exit_reach(float(np.linalg.norm(np.asarray(wp1, dtype=float) - start)))
+
+    def far(x: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(x[..., quad.P] - start, axis=-1) >= reach
 
     def crossed(t: float, x: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(x[:, quad.V], axis=1) > max(params.v_out_m_s, 0.0) * 1.5
+        fast = np.linalg.norm(x[:, quad.V], axis=1) > max(params.v_out_m_s, 0.0) * 1.5
+        return fast | far(x)
 
     speed = by_speed(turn, params)
     res = sim.simulate(
@@ -261,7 +293,7 @@ def predict_exit(
         vehicle,
         sim_params,
         params.rollout_t_max_s,
-        stop=crossed if speed else None,
+        stop=crossed if speed else lambda t, x: far(x),
     )
     x, thrust = res.x[0], res.thrust[0]
     acc = model_acceleration(x, thrust, vehicle)
@@ -269,6 +301,7 @@ def predict_exit(
         hit = np.linalg.norm(x[:, quad.V], axis=1) > params.v_out_m_s
     else:
         hit = np.linalg.norm(acc, axis=1) > params.a_out_m_s2
+    hit |= far(x)
     k = int(np.argmax(hit)) if hit.any() else len(hit) - 1
     return ExitPoint(
         np.asarray(hover_at, dtype=float),
@@ -299,13 +332,38 @@ def guess_durations(head: np.ndarray, tail: np.ndarray, via: np.ndarray) -> np.n
 
     The speed at a via point is guessed as the mean of the head and tail speeds. A guess
     on the slow side starts L-BFGS inside the feasible set and it converges in a handful
-    of evaluations (what keeps T_p within the 10 ms of the paper).
+    of evaluations (what keeps T_p within the 10 ms of the paper); where it is not slow
+    enough, :func:`plan_segment` starts again from twice it.
     """
     pts = np.vstack([head[0], np.reshape(via, (-1, 3)), tail[0]])
     s_a, s_b = float(np.linalg.norm(head[1])), float(np.linalg.norm(tail[1]))
     s = np.concatenate([[s_a], np.full(len(pts) - 2, 0.5 * (s_a + s_b)), [s_b]])
     d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     return np.maximum(1.2 * 2.0 * d / np.maximum(s[:-1] + s[1:], 1.0), 0.1)
+
+
+def plan_segment(
+    head: np.ndarray, tail: np.ndarray, via: np.ndarray, vehicle: quad.Vehicle, params: MincoParams
+) -> tuple[Minco, dict]:
+    """The minimum-time MINCO segment from ``head`` through ``via`` (n, 3) to ``tail``.
+
+    :func:`paperlib.minco.optimize_time` from :func:`guess_durations`. L-BFGS can stop in
+    a local minimum where the penalties dominate: a segment too fast to fly, or one that
+    loops for seconds to keep its limits. When the cost beyond ``rho T`` exceeds
+    :data:`RETRY_EXCESS` of ``rho T`` it is solved again from twice the guess (slower,
+    inside the limits) and the cheaper result is kept. ``info`` gains ``restarts`` (0/1)
+    and ``solve_s`` then covers both solves.
+    """
+    t0 = time.perf_counter()
+    guess = guess_durations(head, tail, via)
+    traj, info = optimize_time(head, tail, via, vehicle, params, durations0=guess)
+    restarts = 0
+    if info["cost"] - params.rho * traj.total_time > RETRY_EXCESS * params.rho * traj.total_time:
+        restarts = 1
+        traj2, info2 = optimize_time(head, tail, via, vehicle, params, durations0=2.0 * guess)
+        if info2["cost"] < info["cost"]:
+            traj, info = traj2, info2
+    return traj, info | {"restarts": restarts, "solve_s": time.perf_counter() - t0}
 
 
 @dataclass
@@ -467,14 +525,7 @@ class TransitionController:
         x = xh[0]
         head = np.stack([x[quad.P], x[quad.V], model_acceleration(x, thrust, self.veh)])
         ex = self.exits[via[-1]]
-        traj, info = optimize_time(
-            head,
-            ex.state,
-            self.wps[via],
-            self.veh,
-            self.mp,
-            durations0=guess_durations(head, ex.state, self.wps[via]),
-        )
+        traj, info = plan_segment(head, ex.state, self.wps[via], self.veh, self.mp)
         psi = float(quad.quat_yaw(x[quad.Q]))
         self._tracker = TrackingController(
             MincoReference(traj, psi, t), self.veh, self.kp, self.period
