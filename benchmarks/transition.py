@@ -1,9 +1,11 @@
 """Planning time T_p of the online MINCO transition segment (paper: <= 0.01 s), per backend.
 
-    python benchmarks/transition.py [-n 100]
+    python benchmarks/transition.py [-n 100] [--v-out 3.5]
 
-Two families of transition problems through a waypoint, planned by
-:func:`paperlib.minco.optimize_time` with the ``transition`` settings of params.yaml:
+Two families of transition problems through a waypoint, planned as the controller plans
+them (:func:`paperlib.control.transition.plan_segment`: :func:`paperlib.minco.optimize_time`
+from :func:`~paperlib.control.transition.guess_durations`, solved again from twice it when
+penalty-bound) with the ``transition`` settings of params.yaml:
 
 * ``random``: the vehicle at 2-4 m/s towards a waypoint 0.5-1.5 m ahead, a small
   acceleration, an exit state 0.5-1.5 m past it at the exit speed, any direction;
@@ -11,11 +13,15 @@ Two families of transition problems through a waypoint, planned by
   waypoint, braking at 8-15 m/s^2; the exit 0.4-1.0 m past it, at the exit speed and
   accelerating at 8-15 m/s^2, half of them turned back ('opposite direction').
 
+The exit speed is ``--v-out`` (3.5 m/s, the families as first measured; the controller's
+``transition.v_out_m_s`` now puts its exits farther out, README: transition exit).
+
 Each problem is solved with every cost backend in turn (``numpy``: the banded reference;
 ``casadi``: one SX function on CasADi's virtual machine; ``compiled``: that function
 in C), BLAS limited to one thread as in ``TransitionController``. Reported per family
 and backend: T_p median and p90, cost evaluations, wall time per evaluation, and the
-largest difference of the planned total time to the numpy backend's. Writes
+largest difference of the planned total time to the numpy backend's, and the share of
+problems solved twice. Writes
 ``results/metrics/transition_bench.json``.
 """
 
@@ -31,7 +37,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from paperlib import config
-from paperlib.control.transition import guess_durations, segment_params
+from paperlib.control.transition import plan_segment, segment_params
 from paperlib.minco import optimize_time
 from planner import machine
 
@@ -71,28 +77,31 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--params", default="params.yaml")
     ap.add_argument("-n", type=int, default=100)
+    ap.add_argument(
+        "--v-out", type=float, default=3.5, help="the problems' exit speed, m/s (3.5: as first)"
+    )
     ap.add_argument("--out", default="results/metrics/transition_bench.json")
     a = ap.parse_args()
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     base = segment_params(P.minco, P.transition)
-    m: dict = {"n_problems": a.n, "configured_backend": base.backend, "families": {}}
+    m: dict = {"n_problems": a.n, "v_out_m_s": a.v_out, "configured_backend": base.backend}
+    m["families"] = {}
     threadpool_limits(1, user_api="blas")
     for family in ("random", "braking"):
-        probs = problems(a.n, P.transition.v_out_m_s, family)
+        probs = problems(a.n, a.v_out, family)
         mps = {b: base.model_copy(update={"backend": b}) for b in BACKENDS}
         for mp in mps.values():
             optimize_time(*probs[0], veh, mp)  # build / compile / load once
-        tp, nfev, total = ({b: [] for b in BACKENDS} for _ in range(3))
+        tp, nfev, total, twice = ({b: [] for b in BACKENDS} for _ in range(4))
         for head, tail, via in probs:  # backends interleaved: the same load for each
             for b, mp in mps.items():
                 t0 = time.perf_counter()
-                traj, info = optimize_time(
-                    head, tail, via, veh, mp, durations0=guess_durations(head, tail, via)
-                )
+                traj, info = plan_segment(head, tail, via, veh, mp)
                 tp[b].append(1e3 * (time.perf_counter() - t0))
                 nfev[b].append(info["nfev"])
                 total[b].append(traj.total_time)
+                twice[b].append(info["restarts"])
         res = {}
         for b in BACKENDS:
             t, n = np.array(tp[b]), np.array(nfev[b])
@@ -101,6 +110,7 @@ def main() -> None:
                 "tp_ms_p90": float(np.percentile(t, 90)),
                 "nfev_median": float(np.median(n)),
                 "us_per_eval_median": float(np.median(1e3 * t / n)),
+                "solved_twice_share": float(np.mean(twice[b])),
                 "total_time": np.array(total[b]),
             }
         ref = res["numpy"]["total_time"]
