@@ -223,7 +223,8 @@ class ExitPoint:
     hover_at : (3,) waypoint the rollout starts hovering at, m.
     targets : (2, 3) the net's target pair of that rollout, m.
     turn : criterion used (speed for SAME, |acceleration| for OPPOSITE).
-    t_s : rollout time at which the criterion first held (the rollout's end if never), s.
+    t_s : rollout time at which the criterion or :func:`exit_reach` first held (the
+        rollout's end if neither), s.
     p, v, a : (3,) predicted position (m), velocity (m/s), acceleration (m/s^2) there.
     rollout_s : wall time of the rollout, s.
     """
