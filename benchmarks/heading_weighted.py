@@ -1,6 +1,8 @@
-"""The heading net trained with the last instants before wp1 and wp2 weighted (issue 7).
+"""The heading net trained with the last instants before wp1 and wp2, or its yaw rate, weighted.
 
     python benchmarks/heading_weighted.py --window 0.3 --weight 4 --bc-only
+    python benchmarks/heading_weighted.py --weight 1 --yaw-weight 4 --bc-only \
+        --out results/metrics/heading_yaw_weighted_bc.json
 
 ``benchmarks/weighted_pairs.py`` found that counting the free-heading training pairs of
 the last ``--window`` seconds before each plan's wp1 time and final time ``--weight``
@@ -14,6 +16,12 @@ validation split as in the stage), then, unless ``--bc-only``, runs the stage's 
 DAgger rounds from it with the same extra pairs. The nets are flown on the stage's
 held-out heading tasks as the stage flies them and compared with the committed
 ``results/metrics/heading.json`` (its ``bc`` entry for ``--bc-only``).
+
+``--yaw-weight W`` is the heading term of the loss (issue 7): the only output that
+turns the vehicle is the commanded yaw rate ``omega_z``, so its squared error (on the
+normalised outputs, as the stage's MSE) counts ``W`` times the others', the weights
+scaled to a mean of 1 (the stage's loss at ``W`` = 1). It applies to the training and
+its validation loss (early stopping), and to the DAgger fine-tuning.
 
 The heading dataset and held-out plans are the stage's (``--data``, default
 ``data/heading``; made or completed here by the stage's generator, which resumes by
@@ -31,8 +39,10 @@ import argparse
 import json
 import subprocess
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
+import torch
 
 from paperlib import config
 from paperlib.dagger.stage import run_dagger
@@ -47,7 +57,9 @@ from paperlib.evaluation.heading import (
 )
 from paperlib.evaluation.metrics import planned_metrics
 from paperlib.evaluation.sim_compare import load_policy
+from paperlib.policy import train as train_module
 from paperlib.policy.export import NumpyPolicy
+from paperlib.policy.layout import OUTPUT_NAMES
 from paperlib.policy.stage import TRAIN_VAL, load_pairs, run_train, switch_radius
 from planner import machine
 from weighted_pairs import near_waypoints
@@ -66,6 +78,25 @@ def committed(path: str) -> dict | None:
     return json.loads(text)
 
 
+class OutputWeightedMSE(torch.nn.Module):
+    """Mean over samples and outputs of ``w_k (y_k - t_k)^2``, ``w`` scaled to mean 1."""
+
+    def __init__(self, weights: np.ndarray) -> None:
+        super().__init__()
+        w = torch.as_tensor(np.asarray(weights, dtype=np.float32))
+        self.register_buffer("w", w / w.mean())
+
+    def forward(self, y: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return torch.mean(self.w.to(y.device) * (y - target) ** 2)
+
+
+def yaw_weights(yaw_weight: float) -> np.ndarray:
+    """Per-output loss weights: ``yaw_weight`` on ``omega_z``, 1 on the others."""
+    w = np.ones(len(OUTPUT_NAMES))
+    w[OUTPUT_NAMES.index("omega_z")] = yaw_weight
+    return w
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window", type=float, default=0.3, help="seconds before each waypoint")
@@ -76,10 +107,13 @@ def main() -> None:
     ap.add_argument("--work", default=str(ROOT / "data/heading_weighted"))
     ap.add_argument("--params", default=str(ROOT / "params.yaml"))
     ap.add_argument("--bc-only", action="store_true", help="no heading DAgger rounds")
+    ap.add_argument("--yaw-weight", type=float, default=1.0, help="loss weight of omega_z")
     ap.add_argument("--out", default=str(ROOT / "results/metrics/heading_weighted.json"))
     a = ap.parse_args()
     if a.window <= 0 or a.weight < 1:
         ap.error("--window must be positive and --weight at least 1 (1: unweighted)")
+    if not a.yaw_weight > 0:
+        ap.error("--yaw-weight must be positive (1: the stage's loss)")
     P = config.load(a.params)
     if not P.heading.free_pairs:
         ap.error("this compares with the stage's recipe, which has heading.free_pairs true")
@@ -111,6 +145,7 @@ def main() -> None:
     out = {
         "window_s": a.window,
         "weight": a.weight,
+        "yaw_weight": a.yaw_weight,
         "own_pairs": len(xi),
         "own_pairs_weighted": int(near.sum()),
         "own_weighted_share": float(near.mean()),
@@ -124,24 +159,29 @@ def main() -> None:
     def write() -> None:  # after each net: a later failure keeps what is done
         Path(a.out).write_text(json.dumps(out | {"machine": machine()}, indent=2) + "\n")
 
-    result, out["train"] = run_train(
-        Ph, pairs, work / "model", work / "results", True, True, "heading_train", extra
-    )
+    # The stage's trainer builds its loss as ``torch.nn.MSELoss()``.
+    w = yaw_weights(a.yaw_weight)
+    weighted = mock.patch.object(train_module.torch.nn, "MSELoss", lambda: OutputWeightedMSE(w))
+    with weighted:
+        result, out["train"] = run_train(
+            Ph, pairs, work / "model", work / "results", True, True, "heading_train", extra
+        )
     bc = NumpyPolicy(result.model)
     out["bc_net"] = _fly_batch(P, bc, starts, wp1, wp2, hd, cpc_tf)[5]
     write()
     if not a.bc_only:
-        dagger_m = run_dagger(
-            dagger_params(P),
-            data / "dataset",
-            work / "model",
-            work / "model_dagger",
-            work / "dagger",
-            work / "results",
-            heading=True,
-            tag="heading_dagger",
-            extra=extra,
-        )
+        with weighted:
+            dagger_m = run_dagger(
+                dagger_params(P),
+                data / "dataset",
+                work / "model",
+                work / "model_dagger",
+                work / "dagger",
+                work / "results",
+                heading=True,
+                tag="heading_dagger",
+                extra=extra,
+            )
         out["dagger"] = {k: v for k, v in dagger_m.items() if k != "per_round"}
         policy = load_policy(work / "model_dagger")[0]
         out["dagger_net"] = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)[5]
