@@ -38,15 +38,14 @@ from paperlib.control.transition import segment_params
 from paperlib.evaluation.metrics import planned_metrics
 from paperlib.evaluation.multi_waypoint import fly_transition
 from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
-from paperlib.evaluation.tracks import flower_task, track7_task
 from paperlib.minco import Minco, flatness
 from paperlib.minco.optimize import Penalty, sampled_penalty
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine
+from track_legs import TASKS
 
 ROOT = Path(__file__).resolve().parents[1]
-TASKS = {"track7": track7_task, "flower": flower_task}
 
 
 def passes(t: np.ndarray, x: np.ndarray, wps: np.ndarray, near: float) -> list[dict]:
