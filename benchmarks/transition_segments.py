@@ -39,7 +39,7 @@ from paperlib.evaluation.metrics import planned_metrics
 from paperlib.evaluation.multi_waypoint import fly_transition
 from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
 from paperlib.minco import Minco, flatness
-from paperlib.minco.optimize import Penalty, sampled_penalty
+from paperlib.minco.optimize import Penalty, total_cost
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine
@@ -94,15 +94,14 @@ def demands(traj: Minco, veh: quad.Vehicle, n: int = 400) -> dict:
 def grid_minimum(
     head: np.ndarray, tail: np.ndarray, via: np.ndarray, veh: quad.Vehicle, mp, T_max: float
 ) -> dict:
-    """The two durations of least cost on a 0.02 s grid up to ``T_max`` (NumPy cost)."""
+    """The two durations of least :func:`total_cost` on a 0.02 s grid up to ``T_max``."""
     pen = Penalty.make(veh, mp)
     grid = np.arange(0.04, T_max + 1e-9, 0.02)
     best = (np.inf, 0.0, 0.0)
     for t1 in grid:
         for t2 in grid:
             tr = Minco.from_waypoints(head, tail, via, np.array([t1, t2]))
-            e = tr.energy_and_grad()[0]
-            c = mp.rho * tr.total_time + e + sampled_penalty(tr, pen, mp.samples_per_piece)[0]
+            c = total_cost(tr, pen, mp)[0]
             if c < best[0]:
                 best = (c, t1, t2)
     return {
