@@ -346,7 +346,10 @@ def test_dry_run_sends_no_command() -> None:
 
 
 def test_faster_simulated_clock() -> None:
-    cfg = SitlConfig(time_scale=2.0)
+    # Setpoint-loss failsafe at 2 simulated s (1 s of wall clock): under a doubled clock the
+    # default 0.5 s is 0.25 s of wall clock, which one stall of a loaded CI machine exceeds
+    # (seen once: LOST_CONTROL after 14 of 65 ticks ran late). The failsafe has its own tests.
+    cfg = SitlConfig(time_scale=2.0, offboard_loss_s=2.0)
     out, sitl = fly(hover_policy, sitl_cfg=cfg, time_scale=2.0, max_time_s=1.0)
     s = out.summary
     assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
