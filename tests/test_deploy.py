@@ -346,13 +346,15 @@ def test_dry_run_sends_no_command() -> None:
 
 
 def test_faster_simulated_clock() -> None:
-    # Setpoint-loss failsafe at 2 simulated s (1 s of wall clock): under a doubled clock the
-    # default 0.5 s is 0.25 s of wall clock, which one stall of a loaded CI machine exceeds
-    # (seen once: LOST_CONTROL after 14 of 65 ticks ran late). The failsafe has its own tests.
+    # The failsafes get 2 simulated s (1 s of wall clock): under a doubled clock the vehicle's
+    # setpoint loss (0.5 s) and the script's stale state (0.2 s) are 0.25 s and 0.1 s of wall
+    # clock, which one stall of a loaded CI machine exceeds (seen: LOST_CONTROL after 14 of
+    # 65 ticks ran late). The failsafes have their own tests; this one is about the clock.
     cfg = SitlConfig(time_scale=2.0, offboard_loss_s=2.0)
-    out, sitl = fly(hover_policy, sitl_cfg=cfg, time_scale=2.0, max_time_s=1.0)
+    out, sitl = fly(hover_policy, sitl_cfg=cfg, time_scale=2.0, max_time_s=1.0, state_timeout_s=2.0)
     s = out.summary
-    assert out.reason is EndReason.MISSION_TIMEOUT and sitl.mode == "land"
+    assert out.reason is EndReason.MISSION_TIMEOUT, (out.reason, out.message, s)
+    assert sitl.mode == "land"
     assert s["loop_rate_hz"] < 120  # per simulated second: never ahead of the schedule
     if s["behind_schedule"] is None:  # kept it (a loaded machine may not keep 200 Hz wall)
         assert s["loop_rate_hz"] > 60  # 100 Hz of wall clock would be 50 per simulated second
