@@ -1,6 +1,6 @@
 # Two entry points for a fresh machine with Python 3.11:
 #   make repro   create .venv, install, register the kernel, run the whole DVC pipeline
-#   make test    create .venv if needed, run the test suite
+#   make test    create .venv if needed, run the test suite (two processes, then the wall-clock tests)
 PYTHON ?= python3.11
 VENV   ?= .venv
 BIN     = $(VENV)/bin
@@ -26,9 +26,13 @@ kernel: | $(BIN)/python
 repro: env
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
 
+# The tests in TEST_WORKERS processes, a test file each at a time (pytest-xdist), then the
+# wall-clock ones (marker realtime: MAVLink flights, failsafe timeouts) alone, unloaded.
+TEST_WORKERS ?= 2
 test: env
 	$(BIN)/ruff check src tests benchmarks
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest -q
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not realtime"
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m pytest -q -m realtime
 
 bench: env
 	$(BIN)/python benchmarks/planner.py

@@ -29,6 +29,8 @@ from paperlib.deploy.sitl import SitlConfig, SitlVehicle, fly_lockstep, pty_pair
 from paperlib.deploy.throttle import ThrottleCurve
 from paperlib.deploy.track import Track, WaypointSwitcher, load_track, parse_track, track_dict
 
+pytestmark = pytest.mark.realtime  # wall-clock flights: make test runs this file alone
+
 ROOT = Path(__file__).resolve().parents[1]
 P = config.load(ROOT / "params.yaml")
 VEH = P.vehicle.to_vehicle()
