@@ -1,13 +1,14 @@
 """Compute time of one deploy-loop tick against the 10 ms period of 100 Hz.
 
     python benchmarks/deploy_tick.py [--model models] [--track single] [--strategy stop_and_go]
+                                     [--hold] [--out results/metrics/deploy_tick.json]
 
-Flies the track with the trained net (and the terminal hold of params.yaml) over MAVLink
-in lockstep (``paperlib-deploy --sitl``), so no tick is late and the loop's own compute
-time is what is measured, and times the two single-vehicle calls a tick may make: the
-net, and one RK4 step of ``paperlib.quad`` (the hold's delay predictor runs
-``delay / period`` commands x 2 substeps of it every tick). Writes
-``results/metrics/deploy_tick.json``. Needs ``models/`` (dvc repro dagger). One thread.
+Flies the track with the trained net (and the terminal hold where params.yaml enables it
+or ``--hold`` is given) over MAVLink in lockstep (``paperlib-deploy --sitl``), so no tick
+is late and the loop's own compute time is what is measured, and times the two
+single-vehicle calls a tick may make: the net, and one RK4 step of ``paperlib.quad`` (the
+hold's delay predictor runs ``delay / period`` commands x 2 substeps of it every tick).
+Writes ``--out``. Needs ``models/`` (dvc repro dagger). One thread.
 """
 
 from __future__ import annotations
@@ -39,10 +40,13 @@ def main() -> None:
     ap.add_argument("--track", default="single", help="track7 | single | a track YAML file")
     ap.add_argument("--strategy", default="stop_and_go", help="stop_and_go | transition")
     ap.add_argument("--params", default=str(ROOT / "params.yaml"))
+    ap.add_argument("--hold", action="store_true", help="enable the terminal hold")
     ap.add_argument("--out", default=str(ROOT / "results" / "metrics" / "deploy_tick.json"))
     args = ap.parse_args()
 
     P = config.load(args.params)
+    if args.hold:
+        P = P.model_copy(update={"hold": P.hold.model_copy(update={"enabled": True})})
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(args.model)
     delay_s = float(ck["meta"].get("delay_s", 0.0))

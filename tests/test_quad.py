@@ -84,6 +84,31 @@ def test_dynamics_match_matrix_form():
         np.testing.assert_allclose(R_dot, R @ skew(w), atol=1e-5)
 
 
+@pytest.mark.parametrize("shape", [(), (1,), (quad.SMALL_BATCH,), (2, 2), (0,)])
+def test_small_batches_give_the_bits_of_the_array_path(shape):
+    """A small batch (Python floats, one state at a time) equals, bit for bit, the same
+    states inside a batch large enough for the NumPy array path (also through RK4), so a
+    single-vehicle flight is the batch simulator's flight."""
+    rng = np.random.default_rng(5)
+    n = quad.SMALL_BATCH + 1
+    x, u = 10.0 * random_states(rng, n), random_inputs(rng, n)
+    x[:, quad.W] *= 20.0
+    k = int(np.prod(shape))
+    xs, us = x[:k].reshape(*shape, quad.NX), u[:k].reshape(*shape, quad.NU)
+    for small, big in (
+        (quad.f_numpy(xs, us, VEH), quad.f_numpy(x, u, VEH)),
+        (quad.rk4_numpy(xs, us, 0.005, VEH), quad.rk4_numpy(x, u, 0.005, VEH)),
+    ):
+        assert small.shape == (*shape, quad.NX)
+        assert np.array_equal(small.reshape(-1, quad.NX), big[:k])
+    R = quad.quat_to_rotmat(xs[..., quad.Q])
+    assert R.shape == (*shape, 3, 3)
+    assert np.array_equal(R.reshape(-1, 3, 3), quad.quat_to_rotmat(x[:, quad.Q])[:k])
+    # One input broadcast over the batch, as the hold's predictor passes it.
+    one = quad.f_numpy(x[:2], u[0], VEH)
+    assert np.array_equal(one, quad.f_numpy(x, np.broadcast_to(u[0], u.shape), VEH)[:2])
+
+
 @pytest.mark.parametrize("yaw", [0.0, 1.0, -2.5, np.pi])
 def test_hover_is_equilibrium(yaw):
     x = quad.hover_state([1.0, -2.0, 1.5], yaw=yaw)

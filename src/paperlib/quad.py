@@ -14,6 +14,7 @@ planner) and NumPy arrays of any batch shape (for the simulator).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -122,11 +123,27 @@ def dynamics_components(x: Sequence[Any], u: Sequence[Any], veh: Vehicle) -> lis
     return [vx, vy, vz, *acc, *qdot, *wdot]
 
 
+#: Batches of at most this many states (:func:`f_numpy`, :func:`quat_to_rotmat`) are
+#: evaluated on Python floats, one state at a time: the same IEEE-754 operations as
+#: NumPy's, so the same bits, without NumPy's per-call overhead (~7x faster for one
+#: vehicle: the delay predictors of the 100 Hz deploy loop, single-vehicle simulations).
+SMALL_BATCH = 4
+
+
 def f_numpy(x: np.ndarray, u: np.ndarray, veh: Vehicle) -> np.ndarray:
     """x_dot for a batch: ``x`` (..., 13), ``u`` (..., 4) -> (..., 13)."""
-    comps = dynamics_components(np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), veh)
+    x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
     shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
-    return np.stack([np.broadcast_to(c, shape) for c in comps], axis=-1)
+    if math.prod(shape) <= SMALL_BATCH:
+        xs = np.broadcast_to(x, (*shape, NX)).reshape(-1, NX).tolist()
+        us = np.broadcast_to(u, (*shape, NU)).reshape(-1, NU).tolist()
+        rows = [dynamics_components(a, b, veh) for a, b in zip(xs, us, strict=True)]
+        return np.array(rows, dtype=float).reshape(*shape, NX)
+    comps = dynamics_components(np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), veh)
+    out = np.empty((*shape, NX))
+    for i, c in enumerate(comps):
+        out[..., i] = c
+    return out
 
 
 def f_casadi(veh: Vehicle):
@@ -175,6 +192,10 @@ def rk4_casadi(veh: Vehicle, substeps: int = 1):
 def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from unit quaternions (..., 4) [w, x, y, z]."""
     q = np.asarray(q, dtype=float)
+    shape = q.shape[:-1]
+    if math.prod(shape) <= SMALL_BATCH:  # Python floats, as in f_numpy
+        rows = [rotation_components(*qi) for qi in q.reshape(-1, 4).tolist()]
+        return np.array(rows, dtype=float).reshape(*shape, 3, 3)
     R = rotation_components(q[..., 0], q[..., 1], q[..., 2], q[..., 3])
     return np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
 
