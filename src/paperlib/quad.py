@@ -130,15 +130,20 @@ def dynamics_components(x: Sequence[Any], u: Sequence[Any], veh: Vehicle) -> lis
 SMALL_BATCH = 4
 
 
+def _per_state(fn: Any, shape: tuple[int, ...], out: tuple[int, ...], *arrays: np.ndarray):
+    """``fn`` of each state's rows of ``arrays`` (broadcast to ``shape``) as lists of
+    Python floats, stacked to ``(*shape, *out)``."""
+    rows = [np.broadcast_to(a, (*shape, a.shape[-1])).reshape(-1, a.shape[-1]) for a in arrays]
+    values = [fn(*r) for r in zip(*(r.tolist() for r in rows), strict=True)]
+    return np.array(values, dtype=float).reshape(*shape, *out)
+
+
 def f_numpy(x: np.ndarray, u: np.ndarray, veh: Vehicle) -> np.ndarray:
     """x_dot for a batch: ``x`` (..., 13), ``u`` (..., 4) -> (..., 13)."""
     x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
     shape = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
     if math.prod(shape) <= SMALL_BATCH:
-        xs = np.broadcast_to(x, (*shape, NX)).reshape(-1, NX).tolist()
-        us = np.broadcast_to(u, (*shape, NU)).reshape(-1, NU).tolist()
-        rows = [dynamics_components(a, b, veh) for a, b in zip(xs, us, strict=True)]
-        return np.array(rows, dtype=float).reshape(*shape, NX)
+        return _per_state(lambda xi, ui: dynamics_components(xi, ui, veh), shape, (NX,), x, u)
     comps = dynamics_components(np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), veh)
     out = np.empty((*shape, NX))
     for i, c in enumerate(comps):
@@ -193,9 +198,8 @@ def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from unit quaternions (..., 4) [w, x, y, z]."""
     q = np.asarray(q, dtype=float)
     shape = q.shape[:-1]
-    if math.prod(shape) <= SMALL_BATCH:  # Python floats, as in f_numpy
-        rows = [rotation_components(*qi) for qi in q.reshape(-1, 4).tolist()]
-        return np.array(rows, dtype=float).reshape(*shape, 3, 3)
+    if math.prod(shape) <= SMALL_BATCH:
+        return _per_state(lambda qi: rotation_components(*qi), shape, (3, 3), q)
     R = rotation_components(q[..., 0], q[..., 1], q[..., 2], q[..., 3])
     return np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
 
