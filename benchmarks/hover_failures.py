@@ -32,7 +32,7 @@ import numpy as np
 
 from paperlib import config, quad
 from paperlib.control import hold as hold_mod
-from paperlib.control.transition import model_acceleration
+from paperlib.control.tracking import acceleration
 from paperlib.dataset.store import read_dataset, trajectories
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
@@ -93,7 +93,7 @@ def main() -> None:
     )  # fmt: skip
     ref_out, flown_out, minco_out, minco_s = [], [], [], []
     for i in rest:
-        head = np.stack([x[i, quad.P], x[i, quad.V], model_acceleration(x[i], thrust[i], veh)])
+        head = np.stack([x[i, quad.P], x[i, quad.V], acceleration(x[i], thrust[i], veh)])
         tail = np.stack([W[i, 1], np.zeros(3), np.zeros(3)])
         traj, info = optimize_time(head, tail, np.zeros((0, 3)), veh, mp)
         minco_s.append(info["solve_s"])

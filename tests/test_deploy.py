@@ -322,10 +322,14 @@ def test_controller_exception_and_ctrl_c_land() -> None:
 
         return policy
 
-    out, sitl = fly(failing(RuntimeError("boom"), 250), max_time_s=20)
+    # Full-speed wall clock, the vehicle in this interpreter: a stall of the machine can
+    # hold back the 1 Hz heartbeat past the default 1.5 s (once on this 2-core machine),
+    # and that failsafe has a test of its own (test_heartbeat_loss_triggers_the_failsafe).
+    slack = {"max_time_s": 20, "heartbeat_timeout_s": 3.0}
+    out, sitl = fly(failing(RuntimeError("boom"), 250), **slack)
     assert out.reason is EndReason.CONTROLLER_ERROR and "boom" in out.message
     assert out.exit_code == 16 and sitl.mode == "land"
-    out, sitl = fly(failing(KeyboardInterrupt(), 250), max_time_s=20)
+    out, sitl = fly(failing(KeyboardInterrupt(), 250), **slack)
     assert out.reason is EndReason.INTERRUPTED and out.exit_code == 130
     assert sitl.mode == "land" and sitl.armed  # landing, not dropped (motors still on)
     assert out.summary["messages_sent"]["SET_ATTITUDE_TARGET"] > 250  # safe setpoints streamed

@@ -11,10 +11,12 @@ import pytest
 from paperlib import quad
 from paperlib.config import TrackingParams, load
 from paperlib.control.tracking import (
+    DelayPredictor,
     MincoReference,
     RefSample,
     TrackingController,
     TrajectoryReference,
+    acceleration,
 )
 from paperlib.minco import flatness
 from paperlib.minco.minco import Minco
@@ -124,3 +126,84 @@ def test_trajectory_reference_samples_a_planned_trajectory() -> None:
     end = ref.sample(5.0)  # after the end: holds the final state, at rest
     np.testing.assert_allclose(end.p, tail[0], atol=1e-4)
     assert np.all(end.a == 0) and np.all(end.j == 0)
+
+
+# ---------------------------------------------------------------- the delay predictor
+
+
+def _cmd(thrust: float, rates=(0.0, 0.0, 0.0), n: int = 1) -> np.ndarray:
+    return np.tile([thrust, *rates], (n, 1)).astype(float)
+
+
+def test_predictor_keeps_a_hover_in_place() -> None:
+    pred = DelayPredictor(VEH, 0.03, 0.01)
+    x = quad.hover_state([1.0, -2.0, 1.5], yaw=0.7)[None]
+    for _ in range(5):
+        pred.record(_cmd(VEH.hover_thrust_N))
+    np.testing.assert_allclose(pred(x), x, atol=1e-12)
+
+
+def test_predictor_matches_the_closed_form_of_a_level_climb_with_drag() -> None:
+    """Level, zero rates, constant thrust: ``v' = (T/m - g) e3 - D v`` in closed form."""
+    delay, thrust = 0.03, 3.0
+    pred = DelayPredictor(VEH, delay, 0.01)
+    x = quad.hover_state([0.0, 0.0, 1.0])
+    x[quad.V] = [2.0, 0.0, -1.0]
+    for _ in range(3):
+        pred.record(_cmd(thrust))
+    d = np.asarray(VEH.drag_per_s)
+    v0 = x[quad.V]
+    v_inf = np.array([0.0, 0.0, (thrust / VEH.mass_kg - quad.GRAVITY) / d[2]])
+    decay = np.exp(-d * delay)
+    v = v_inf + (v0 - v_inf) * decay
+    p = x[quad.P] + v_inf * delay + (v0 - v_inf) * (1 - decay) / d
+    out = pred(x[None])[0]
+    np.testing.assert_allclose(out[quad.V], v, atol=1e-9)
+    np.testing.assert_allclose(out[quad.P], p, atol=1e-9)
+    np.testing.assert_allclose(out[quad.Q], [1, 0, 0, 0], atol=1e-12)
+
+
+def test_predictor_turns_the_attitude_by_the_commanded_rates() -> None:
+    """Rates about one body axis (no gyroscopic term): the angle is rate x time."""
+    pred = DelayPredictor(VEH, 0.04, 0.01)
+    x = quad.hover_state([0.0, 0.0, 1.0])[None]
+    pred.record(_cmd(VEH.hover_thrust_N, (0.0, 0.0, 2.0)))
+    pred.record(_cmd(VEH.hover_thrust_N, (0.0, 0.0, -1.0)))
+    # two hover periods before the first command (the vehicle hovered), then +2, -1 rad/s
+    yaw = 0.01 * (2.0 - 1.0)
+    out = pred(x)[0]
+    np.testing.assert_allclose(out[quad.Q], [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], atol=1e-10)
+    np.testing.assert_allclose(out[quad.W], [0.0, 0.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(out[quad.P], x[0, quad.P], atol=1e-12)
+
+
+def test_predictor_fills_the_delay_with_hover_and_returns_a_new_array() -> None:
+    x = quad.hover_state([0.0, 0.0, 1.0])
+    x[quad.V] = [1.0, 2.0, 0.5]
+    x = x[None]
+    cmd = _cmd(4.0, (1.0, -0.5, 0.3))
+    short, full = DelayPredictor(VEH, 0.03, 0.01), DelayPredictor(VEH, 0.03, 0.01)
+    assert np.array_equal(short(x), x)  # nothing recorded yet: the observation itself
+    short.record(cmd)
+    for c in (_cmd(VEH.hover_thrust_N), _cmd(VEH.hover_thrust_N), cmd):
+        full.record(c)
+    np.testing.assert_array_equal(short(x), full(x))
+    assert not np.array_equal(short(x), x)
+    out = short(x)
+    out[:] = 0.0
+    assert np.all(x[0, quad.V] == [1.0, 2.0, 0.5])
+    off = DelayPredictor.from_params(VEH, GAINS.model_copy(update={"predict_delay": False}), 0.01)
+    off.record(cmd)
+    assert off.steps == 0 and off.last is None and np.array_equal(off(x), x)
+
+
+def test_acceleration_of_a_tilted_vehicle_at_rest() -> None:
+    """At rest no drag: ``a = T/m z_b - g e3``; batched like the states."""
+    x = quad.hover_state([0.0, 0.0, 1.0])
+    x[quad.Q] = quad.euler_to_quat(np.array([0.4, 0.0, 0.0]))  # roll 0.4 rad
+    thrust = 3.0
+    zb = np.array([0.0, -np.sin(0.4), np.cos(0.4)])
+    want = thrust / VEH.mass_kg * zb - [0.0, 0.0, quad.GRAVITY]
+    np.testing.assert_allclose(acceleration(x, thrust, VEH), want, atol=1e-12)
+    batch = acceleration(np.stack([x] * 6), np.full(6, thrust), VEH)
+    np.testing.assert_allclose(batch, np.tile(want, (6, 1)), atol=1e-12)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from paperlib import quad
+from paperlib.control.tracking import acceleration
 from paperlib.control.transition import (
     RETRY_EXCESS,
     StopAndGoController,
@@ -18,10 +19,8 @@ from paperlib.control.transition import (
     classify_turn,
     exit_reach,
     guess_durations,
-    model_acceleration,
     plan_segment,
     predict_exit,
-    predict_forward,
     segment_params,
 )
 from paperlib.evaluation.tracks import TRACK7_WAYPOINTS
@@ -209,25 +208,6 @@ def test_transition_real_net_if_trained(params) -> None:
     assert res.x.shape[1] > 1 and np.all(np.isfinite(res.x))
 
 
-def test_predict_forward_matches_tracking_predictor(params) -> None:
-    from paperlib.control.tracking import TrackingController
-
-    x = quad.hover_state([0, 0, 1])
-    x[quad.V] = [3, 1, -1]
-    x[quad.Q] = quad.euler_to_quat(np.array([0.3, -0.5, 0.2]))
-    cmds = [np.array([[3.0, 1.0, -2.0, 0.5]])] * 3
-    tc = TrackingController(None, VEH, params.tracking, 0.01)
-    tc._past.extend(cmds)
-    # p, v, q agree; the body rates are the commanded ones here (no gyroscopic term).
-    np.testing.assert_allclose(
-        predict_forward(x[None], cmds, VEH, 0.01)[:, :10], tc.predict(x[None])[:, :10], atol=5e-4
-    )
-    u = np.array([[3.0, 0, 0, 0]])
-    np.testing.assert_allclose(
-        model_acceleration(x, 3.0, VEH), quad.f_numpy(x[None], u, VEH)[0, quad.V]
-    )
-
-
 def test_guess_durations_positive() -> None:
     head = np.array([[0, 0, 1.0], [2, 0, 0], [0, 0, 0]])
     tail = np.array([[2, 0, 1.0], [2, 0, 0], [0, 0, 0]])
@@ -248,7 +228,7 @@ def test_transition_enters_at_the_waypoint_when_the_criterion_never_comes(params
     thrust = 4.0  # tilted full thrust: |a| well above a_in
     x = quad.hover_state(wps[1] + [0.1, 0.0, 0.0])
     x[quad.Q] = quad.euler_to_quat(np.array([0.0, -0.8, 0.0]))
-    assert np.linalg.norm(model_acceleration(x, thrust, VEH)) > params.transition.a_in_m_s2
+    assert np.linalg.norm(acceleration(x, thrust, VEH)) > params.transition.a_in_m_s2
     assert ctrl._entry_due(1.0, x[None], thrust)
     x[quad.P] = wps[1] + [-1.0, 0.0, 0.0]  # the same state 1 m before it: not yet
     assert not ctrl._entry_due(1.0, x[None], thrust)
@@ -276,7 +256,7 @@ def test_an_opposite_turn_enters_and_exits_by_the_chosen_criterion(params, by: s
     x[quad.V] = [tp.v_in_m_s - 0.5, 0.0, 0.0]  # slower than v_in ...
     x[quad.Q] = quad.euler_to_quat(np.array([0.0, -0.8, 0.0]))  # ... braking: |a| > a_in
     thrust = 4.0
-    assert np.linalg.norm(model_acceleration(x, thrust, VEH)) > tp.a_in_m_s2
+    assert np.linalg.norm(acceleration(x, thrust, VEH)) > tp.a_in_m_s2
     assert ctrl._entry_due(1.0, x[None], thrust) == (by == "speed")
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from paperlib import quad, sim
 from paperlib.config import HoldParams, TrackingParams
-from paperlib.control.tracking import RefSample, TrackingController
+from paperlib.control.tracking import RefSample, TrackingController, acceleration
 
 
 def stop_polynomial(head: np.ndarray, goal: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -238,9 +238,8 @@ class TerminalHold:
             self.held |= new
             self.t_hold[new] = t
             xn = x[new]
-            u = np.zeros((len(xn), quad.NU))
-            u[:, 0] = obs[new, quad.NX] if self._thrust is None else self._thrust[new]
-            acc = quad.f_numpy(xn, u, self.veh)[:, quad.V]
+            thrust = obs[new, quad.NX] if self._thrust is None else self._thrust[new]
+            acc = acceleration(xn, thrust, self.veh)
             goal_psi = None
             if self.heading is not None:
                 goal_psi = np.broadcast_to(self.heading, (len(obs),))[new]

@@ -4,9 +4,10 @@ Paper Sec. III-A flies MINCO and CPC trajectories with this controller. It imple
 :class:`paperlib.sim.Controller` (delayed observation -> ``[T_c, omega_c]``), so every
 method is flown by the same simulator:
 
-1. optional delay compensation: the delayed state ``x(t - d)`` is predicted forward to
-   ``t`` with the commands this controller issued over ``[t - d, t)`` (rates taken as
-   tracked, thrust as commanded; our model of paper eq. (2));
+1. optional delay compensation (:class:`DelayPredictor`, shared by every controller
+   that predicts): the delayed state ``x(t - d)`` is predicted forward to ``t`` with the
+   commands this controller issued over ``[t - d, t)`` (rates taken as tracked, thrust
+   as commanded; paper eq. (2));
 2. desired acceleration ``a_d = a_ref + K_p (p_ref - p) + K_v (v_ref - v)``;
 3. thrust direction ``f = a_d + g e3 + d_h v`` (drag of :mod:`paperlib.minco.flatness`),
    desired attitude from ``z_d = f / |f|`` and the reference heading;
@@ -125,6 +126,71 @@ def _desired_rotation(z: np.ndarray, psi: float | np.ndarray) -> np.ndarray:
     return np.stack([xb, yb, z], axis=-1)
 
 
+def acceleration(x: np.ndarray, thrust: np.ndarray | float, veh: quad.Vehicle) -> np.ndarray:
+    """World acceleration (..., 3) m/s^2 of states ``x`` (..., 13) under ``thrust`` (...) N.
+
+    The velocity rate of paper eq. (2) (:func:`paperlib.quad.f_numpy`), which torques do
+    not enter: ``a = T/m z_b - g e3 - R D R^T v``.
+    """
+    x, thrust = np.asarray(x, dtype=float), np.asarray(thrust, dtype=float)
+    u = np.zeros((*np.broadcast_shapes(x.shape[:-1], thrust.shape), quad.NU))
+    u[..., 0] = thrust
+    return quad.f_numpy(x, u, veh)[..., quad.V]
+
+
+class DelayPredictor:
+    """The state now, predicted from an observation ``delay_s`` old.
+
+    The delayed states are rolled forward through the commands given to :meth:`record`
+    over the last ``delay_s``: rates taken as tracked, thrust as commanded (paper eq. (2)
+    under zero torque, :func:`paperlib.quad.rk4_numpy`, two steps a period). Before the
+    first command the vehicle is taken to have hovered; with no command recorded yet, or
+    ``steps == 0``, the observation is returned as it is. One instance per flight.
+    """
+
+    SUBSTEPS = 2
+
+    def __init__(self, vehicle: quad.Vehicle, delay_s: float, period_s: float) -> None:
+        self.veh, self.period = vehicle, period_s
+        self.steps = round(delay_s / period_s)  #: control periods predicted over
+        self._past: deque[np.ndarray] = deque(maxlen=max(self.steps, 1))
+
+    @classmethod
+    def from_params(
+        cls, vehicle: quad.Vehicle, params: TrackingParams, period_s: float
+    ) -> DelayPredictor:
+        """The predictor of ``params`` (``predict_delay`` off: one that predicts nothing)."""
+        return cls(vehicle, params.delay_s if params.predict_delay else 0.0, period_s)
+
+    @property
+    def last(self) -> np.ndarray | None:
+        """The last command recorded (B, 4), or None."""
+        return self._past[-1] if self._past else None
+
+    def record(self, cmd: np.ndarray) -> None:
+        """Remember ``cmd`` (B, 4) ``[T_c, omega_c]`` as issued this period."""
+        if self.steps:
+            self._past.append(np.array(cmd, dtype=float))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Delayed states ``x`` (B, 13) predicted forward to now (a new array)."""
+        x = np.array(x, dtype=float)
+        if not self.steps or not self._past:
+            return x
+        cmds = list(self._past)
+        hover = np.zeros_like(cmds[0])
+        hover[:, 0] = self.veh.hover_thrust_N
+        cmds = [hover] * (self.steps - len(cmds)) + cmds
+        h = self.period / self.SUBSTEPS
+        for cmd in cmds:
+            u = np.concatenate([cmd[:, :1], np.zeros((len(x), 3))], axis=1)
+            for _ in range(self.SUBSTEPS):
+                x[:, quad.W] = cmd[:, 1:]
+                x = quad.rk4_numpy(x, u, h, self.veh)
+            x[:, quad.Q] /= np.linalg.norm(x[:, quad.Q], axis=1, keepdims=True)
+        return x
+
+
 class TrackingController:
     """Differential-flatness feedforward + PD position feedback, batch of ``B`` vehicles.
 
@@ -146,30 +212,12 @@ class TrackingController:
         self.ref, self.veh, self.p = reference, vehicle, params
         self.dh, self.dd = flatness.check_drag(vehicle)
         self.period = control_period_s
-        n = round(params.delay_s / control_period_s) if params.predict_delay else 0
-        self._past: deque[np.ndarray] = deque(maxlen=max(n, 1))
-        self._n_pred = n
+        self.predictor = DelayPredictor.from_params(vehicle, params, control_period_s)
 
     # ------------------------------------------------------------------ prediction
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """Delayed states (B, 13) predicted forward over the delay with the past commands."""
-        if self._n_pred == 0 or not self._past:
-            return x
-        x = x.copy()
-        cmds = list(self._past)
-        # Before the first commands were issued the vehicle was held at hover thrust.
-        hover = np.zeros_like(cmds[0])
-        hover[:, 0] = self.veh.hover_thrust_N
-        cmds = [hover] * (self._n_pred - len(cmds)) + cmds
-        sub = 2
-        h = self.period / sub
-        for cmd in cmds:
-            u = np.concatenate([cmd[:, :1], np.zeros((len(x), 3))], axis=1)
-            for _ in range(sub):
-                x[:, quad.W] = cmd[:, 1:]
-                x = quad.rk4_numpy(x, u, h, self.veh)
-            x[:, quad.Q] /= np.linalg.norm(x[:, quad.Q], axis=1, keepdims=True)
-        return x
+        """Delayed states (B, 13) predicted forward over the delay (:class:`DelayPredictor`)."""
+        return self.predictor(x)
 
     # ------------------------------------------------------------------ control law
     def __call__(self, t: float, obs: np.ndarray) -> np.ndarray:
@@ -185,8 +233,7 @@ class TrackingController:
         A controller that flies with other commands before handing over to this one
         records them here, so the prediction is right from the first hand-over call.
         """
-        if self._n_pred:
-            self._past.append(np.array(cmd, dtype=float))
+        self.predictor.record(cmd)
 
     def command(self, t: float, x: np.ndarray) -> np.ndarray:
         """``[T_c, omega_c]`` (B, 4) for states ``x`` (B, 13) at time ``t`` (no prediction)."""

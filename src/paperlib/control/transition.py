@@ -17,7 +17,6 @@ The WN&CNet only knows hover-to-hover flights through two waypoints. On a longer
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
@@ -26,7 +25,12 @@ from threadpoolctl import threadpool_limits
 
 from paperlib import quad, sim
 from paperlib.config import MincoParams, SimParams, TrackingParams, TransitionParams
-from paperlib.control.tracking import MincoReference, TrackingController
+from paperlib.control.tracking import (
+    DelayPredictor,
+    MincoReference,
+    TrackingController,
+    acceleration,
+)
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.minco import Minco, optimize_time
 from paperlib.minco.optimize import cost_backend
@@ -156,64 +160,6 @@ class StopAndGoController:
 # --------------------------------------------------------------------------------------
 
 
-def model_acceleration(x: np.ndarray, thrust: np.ndarray, veh: quad.Vehicle) -> np.ndarray:
-    """Acceleration (..., 3) m/s^2, world, of states ``x`` (..., 13) under ``thrust`` (...) N.
-
-    Paper eq. (2): ``a = T/m z_b - g e3 - R D R^T v`` (torques do not enter it).
-    """
-    x = np.asarray(x, dtype=float)
-    R = quad.quat_to_rotmat(x[..., quad.Q])
-    v = x[..., quad.V]
-    vb = np.einsum("...ji,...j->...i", R, v)  # R^T v
-    drag = np.einsum("...ij,...j->...i", R, np.asarray(veh.drag_per_s) * vb)
-    a = np.asarray(thrust, dtype=float)[..., None] / veh.mass_kg * R[..., :, 2] - drag
-    a[..., 2] -= quad.GRAVITY
-    return a
-
-
-def _rotate(q: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
-    """Quaternions (B, 4) advanced by constant body rates ``w`` (B, 3) over ``h`` s (exact)."""
-    ang = np.linalg.norm(w, axis=1) * h
-    axis = w / np.maximum(np.linalg.norm(w, axis=1, keepdims=True), 1e-12)
-    dq = np.concatenate([np.cos(ang / 2)[:, None], np.sin(ang / 2)[:, None] * axis], axis=1)
-    a0, a1, a2, a3 = q.T
-    b0, b1, b2, b3 = dq.T
-    out = np.stack(
-        [
-            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-        ],
-        axis=1,
-    )
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
-def predict_forward(
-    x: np.ndarray, cmds: list[np.ndarray], veh: quad.Vehicle, period: float, substeps: int = 2
-) -> np.ndarray:
-    """Delayed states ``x`` (B, 13) rolled forward through ``cmds`` (each (B, 4), one period each).
-
-    The model of :class:`paperlib.control.tracking.TrackingController`'s predictor (rates
-    taken as tracked, thrust as commanded), integrated cheaply: exact attitude update
-    under the commanded rates, then a midpoint step of position and velocity.
-    """
-    x = np.array(x, dtype=float)
-    h = period / substeps
-    for cmd in cmds:
-        thrust = cmd[:, 0]
-        for _ in range(substeps):
-            a0 = model_acceleration(x, thrust, veh)
-            x[:, quad.Q] = _rotate(x[:, quad.Q], cmd[:, 1:], h)
-            a1 = model_acceleration(x, thrust, veh)
-            a = 0.5 * (a0 + a1)
-            x[:, quad.P] += h * x[:, quad.V] + 0.5 * h * h * a
-            x[:, quad.V] += h * a
-        x[:, quad.W] = cmd[:, 1:]
-    return x
-
-
 @dataclass(frozen=True)
 class ExitPoint:
     """Predicted exit of a transition: the net flown from hover at ``hover_at``.
@@ -297,7 +243,7 @@ def predict_exit(
         stop=crossed if speed else lambda t, x: far(x),
     )
     x, thrust = res.x[0], res.thrust[0]
-    acc = model_acceleration(x, thrust, vehicle)
+    acc = acceleration(x, thrust, vehicle)
     if speed:
         hit = np.linalg.norm(x[:, quad.V], axis=1) > params.v_out_m_s
     else:
@@ -472,9 +418,7 @@ class TransitionController:
         # the pool around each solve costs ~2.5 ms (benchmarks/transition.py).
         threadpool_limits(1, user_api="blas")
         self.net = WNCNetController(policy, vehicle, self.wps[0], self.wps[1])
-        n = round(tracking.delay_s / self.period) if tracking.predict_delay else 0
-        self._past: deque[np.ndarray] = deque(maxlen=max(n, 1))
-        self._n_pred = n
+        self.predictor = DelayPredictor.from_params(vehicle, tracking, self.period)
         # Transitions pass W_{a+1} for a = first, first + 2, ...; an odd K starts with one
         # through W_0 (from hover at the start).
         first = 1 if K % 2 == 0 else 0
@@ -510,21 +454,11 @@ class TransitionController:
         self._last_mode = Mode.NET
 
     # ------------------------------------------------------------------ helpers
-    def _estimate(self, obs: np.ndarray) -> np.ndarray:
-        """Current state (1, 13) predicted from the delayed observation."""
-        x = obs[:, : quad.NX]
-        if self._n_pred == 0:
-            return x.copy()
-        cmds = list(self._past)
-        hover = np.array([[self.veh.hover_thrust_N, 0.0, 0.0, 0.0]])
-        cmds = [hover] * (self._n_pred - len(cmds)) + cmds
-        return predict_forward(x, cmds, self.veh, self.period)
-
     def _begin(self, t: float, xh: np.ndarray, thrust: float, via: list[int]) -> None:
         """Plan and start the MINCO segment through ``via`` (T_p measured here)."""
         t0 = time.perf_counter()
         x = xh[0]
-        head = np.stack([x[quad.P], x[quad.V], model_acceleration(x, thrust, self.veh)])
+        head = np.stack([x[quad.P], x[quad.V], acceleration(x, thrust, self.veh)])
         ex = self.exits[via[-1]]
         traj, info = plan_segment(head, ex.state, self.wps[via], self.veh, self.mp)
         psi = float(quad.quat_yaw(x[quad.Q]))
@@ -566,7 +500,7 @@ class TransitionController:
             return True  # at wp_{a+1} without the criterion met: the net would hover there
         if by_speed(self.turns[a + 1], self.tp):
             return float(np.linalg.norm(v)) < self.tp.v_in_m_s
-        acc = model_acceleration(xh[0], thrust, self.veh)
+        acc = acceleration(xh[0], thrust, self.veh)
         return float(np.linalg.norm(acc)) < self.tp.a_in_m_s2
 
     # ------------------------------------------------------------------ controller
@@ -574,9 +508,10 @@ class TransitionController:
         obs = np.atleast_2d(np.asarray(obs, dtype=float))
         if len(obs) != 1:
             raise ValueError(f"TransitionController flies one vehicle, got a batch of {len(obs)}")
-        xh = self._estimate(obs)
+        xh = self.predictor(obs[:, : quad.NX])
         # Thrust now: the last command (thrust follows it), else the observed one.
-        thrust = float(self._past[-1][0, 0]) if self._past else float(obs[0, quad.NX])
+        last = self.predictor.last
+        thrust = float(obs[0, quad.NX] if last is None else last[0, 0])
         if not self._started:
             self._started = True
             if 0 in self.exits:  # odd K: a MINCO segment from hover through W_0 first
@@ -594,8 +529,7 @@ class TransitionController:
         else:
             self.net.set_targets(self.wps[self.pair], self.wps[self.pair + 1])
             cmd = self.net(t, obs)
-        if self._n_pred:
-            self._past.append(cmd.copy())
+        self.predictor.record(cmd)
         self._last_mode = self.mode
         return cmd
 
