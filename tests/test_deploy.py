@@ -36,7 +36,11 @@ P = config.load(ROOT / "params.yaml")
 VEH = P.vehicle.to_vehicle()
 START, WP1, WP2 = np.array([-1.0, 0.0, 1.0]), np.array([0.5, 0.8, 1.4]), np.array([1.5, -0.5, 1.0])
 TASK = Track(START, WP1[None], WP2)
-FAST = {"failsafe_stream_s": 0.3, "connect_timeout_s": 3.0}
+#: The vehicle shares this interpreter with the loop: a stall of the machine can hold back
+#: its 1 Hz heartbeat past the default 1.5 s timeout (once, on this 2-core machine, in a
+#: full-speed flight), so the flights allow 3 s; the heartbeat failsafe's own test flies
+#: with the default.
+FAST = {"failsafe_stream_s": 0.3, "connect_timeout_s": 3.0, "heartbeat_timeout_s": 3.0}
 #: Wall-clock flights compared with the simulator run the simulated clock at half speed
 #: (both ends), so each 10 ms tick has 20 ms of wall time: the vehicle shares this
 #: interpreter (and the GIL) with the loop, and a loaded 2-core CI machine otherwise falls
@@ -294,9 +298,11 @@ def test_link_loss_triggers_the_failsafe_within_the_timeout() -> None:
 
 
 def test_heartbeat_loss_triggers_the_failsafe() -> None:
-    out, sitl = fly(hover_policy, sitl_cfg=SitlConfig(mute_heartbeat_after_s=3.0), max_time_s=20)
+    timeout = DeploySettings().heartbeat_timeout_s
+    mute = SitlConfig(mute_heartbeat_after_s=3.0)
+    out, sitl = fly(hover_policy, sitl_cfg=mute, max_time_s=20, heartbeat_timeout_s=timeout)
     assert out.reason is EndReason.HEARTBEAT_TIMEOUT and out.exit_code == 13
-    assert out.summary["failsafe_reaction_s"] <= DeploySettings().heartbeat_timeout_s + 0.1
+    assert out.summary["failsafe_reaction_s"] <= timeout + 0.1
     assert sitl.mode == "land"
 
 
@@ -322,14 +328,10 @@ def test_controller_exception_and_ctrl_c_land() -> None:
 
         return policy
 
-    # Full-speed wall clock, the vehicle in this interpreter: a stall of the machine can
-    # hold back the 1 Hz heartbeat past the default 1.5 s (once on this 2-core machine),
-    # and that failsafe has a test of its own (test_heartbeat_loss_triggers_the_failsafe).
-    slack = {"max_time_s": 20, "heartbeat_timeout_s": 3.0}
-    out, sitl = fly(failing(RuntimeError("boom"), 250), **slack)
+    out, sitl = fly(failing(RuntimeError("boom"), 250), max_time_s=20)
     assert out.reason is EndReason.CONTROLLER_ERROR and "boom" in out.message
     assert out.exit_code == 16 and sitl.mode == "land"
-    out, sitl = fly(failing(KeyboardInterrupt(), 250), **slack)
+    out, sitl = fly(failing(KeyboardInterrupt(), 250), max_time_s=20)
     assert out.reason is EndReason.INTERRUPTED and out.exit_code == 130
     assert sitl.mode == "land" and sitl.armed  # landing, not dropped (motors still on)
     assert out.summary["messages_sent"]["SET_ATTITUDE_TARGET"] > 250  # safe setpoints streamed
