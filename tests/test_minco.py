@@ -10,7 +10,7 @@ from paperlib.config import MincoParams
 from paperlib.evaluation.tracks import TRACK7_END, TRACK7_START, TRACK7_WAYPOINTS
 from paperlib.minco import flatness, symbolic
 from paperlib.minco.minco import Minco, T_to_tau, grad_tau, tau_to_T
-from paperlib.minco.optimize import Penalty, optimize_time, total_cost
+from paperlib.minco.optimize import BufferedCost, Penalty, optimize_time, total_cost
 
 VEH = quad.Vehicle(
     mass_kg=0.195,
@@ -370,6 +370,25 @@ def test_casadi_cost_equals_the_numpy_reference(backend: str, M: int, params) ->
         for key in ("w_speed", "w_thrust", "w_tilt", "w_rate"):
             off = Penalty.make(VEH, params.model_copy(update={key: 0.0}))
             assert total_cost(m, off, params)[0] < J, key
+
+
+@pytest.mark.parametrize(("M", "free"), [(1, []), (2, []), (4, [0, 2])])
+def test_buffered_cost_gives_the_bits_of_a_plain_call(M: int, free: list[int]) -> None:
+    """The in-place evaluation (column-major buffers) returns exactly what ``F(...)`` does,
+    call after call: the cost, the tau gradient and the free points' gradient rows."""
+    F = symbolic.cost_function(M, TIGHT.samples_per_piece)
+    prm = symbolic.parameters(VEH, TIGHT)
+    head, tail, wps, T = random_problem(7 * M, M)
+    free = np.array(free, dtype=int)
+    cost = BufferedCost(F, head, tail, wps, free, prm)
+    rng = np.random.default_rng(M)
+    for _ in range(3):
+        q = wps + 0.1 * rng.normal(size=wps.shape) * np.isin(np.arange(M - 1), free)[:, None]
+        z = np.concatenate([T_to_tau(T * rng.uniform(0.4, 1.2, M)), q[free].ravel()])
+        J, g = cost(z)
+        Jc, gt, gq = (o.full() for o in F(z[:M], head, tail, q, prm))
+        assert Jc.item() == J
+        assert np.array_equal(g, np.concatenate([gt.ravel(), gq[free].ravel()]))
 
 
 def test_compiled_backend_reaches_the_same_optimum() -> None:

@@ -186,6 +186,47 @@ def cost_backend(n_pieces: int, params: MincoParams) -> ca.Function | None:
     return get(n_pieces, params.samples_per_piece)
 
 
+class BufferedCost:
+    """``cost(z) -> (J, gradient)`` of a :func:`symbolic.cost_function` ``F`` for L-BFGS.
+
+    ``z`` is ``[tau; the free rows of q]``; ``q`` (M-1, 3) holds the fixed waypoints. ``F``
+    reads and writes this object's NumPy arrays in place through a CasADi buffer
+    (column-major, hence the transposes), so a call converts nothing to or from ``DM``:
+    the same values as ``F(...)``, in about a third of its time for the transition's
+    segments (``benchmarks/transition.py``).
+    """
+
+    def __init__(
+        self,
+        F: ca.Function,
+        head: np.ndarray,
+        tail: np.ndarray,
+        q: np.ndarray,
+        free: np.ndarray,
+        prm: np.ndarray,
+    ) -> None:
+        M = len(q) + 1
+        self.M, self.free = M, free
+        col = np.ascontiguousarray  # a C-ordered copy of the transpose: column-major
+        self.tau, self.qT = np.zeros(M), col(q.T, dtype=float)
+        self.args = [self.tau, col(head.T, dtype=float), col(tail.T, dtype=float), self.qT]
+        self.args.append(np.array(prm, dtype=float))
+        self.J, self.gt, self.gqT = np.zeros(1), np.zeros(M), np.zeros((3, M - 1))
+        self.buf, self._eval = F.buffer()  # it points into the arrays above
+        for i, arr in enumerate(self.args):
+            if arr.size:  # an input without nonzeros (no waypoint) is left unbound
+                self.buf.set_arg(i, memoryview(arr))
+        for i, arr in enumerate((self.J, self.gt, self.gqT)):
+            if arr.size:
+                self.buf.set_res(i, memoryview(arr))
+
+    def __call__(self, z: np.ndarray) -> tuple[float, np.ndarray]:
+        self.tau[:] = z[: self.M]
+        self.qT[:, self.free] = z[self.M :].reshape(-1, 3).T
+        self._eval()
+        return float(self.J[0]), np.concatenate([self.gt, self.gqT.T[self.free].ravel()])
+
+
 def initial_durations(head: np.ndarray, tail: np.ndarray, waypoints: np.ndarray, speed: float):
     """Piece lengths over ``speed`` (at least 0.05 s): (M,) s."""
     pts = np.vstack([np.asarray(head)[0], np.reshape(waypoints, (-1, 3)), np.asarray(tail)[0]])
@@ -259,14 +300,7 @@ def optimize_time(
 
     F = cost_backend(m, params)
     if F is not None:  # the same cost as one CasADi function (minco.symbolic)
-        hd, tl = ca.DM(head), ca.DM(tail)
-        prm = ca.DM(symbolic.parameters(vehicle, params))
-
-        def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
-            q[free] = z[m:].reshape(-1, 3)
-            J, gt, gq = F(z[:m], hd, tl, q, prm)
-            return float(J), np.concatenate([gt.full().ravel(), gq.full()[free].ravel()])
-
+        fun = BufferedCost(F, head, tail, q, free, symbolic.parameters(vehicle, params))
     else:
 
         def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
