@@ -68,6 +68,8 @@ train:                          # WN&CNet (paper Sec. II-D; widths not given the
   device: auto                  # auto (CUDA when present) | cpu | cuda
   pass_radius_m: 0.3            # wp1 counts as passed after a closest approach this close (DAgger: then plan to hover at wp2), m
   switch_after_pass: true       # true: once wp1 is passed the net's first target input is wp2 too, in pairs, relabels and flight (README)
+  waypoint_window_s: 0.3        # the training pairs this close in time before a plan's wp1 or its end ...
+  waypoint_weight: 1            # ... weigh this many times in the MSE (repeated; DAgger's relabels are not): 1 off, 4 the best variant measured (README)
 
 dagger:                         # DAgger (Ross et al. 2011): the planner relabels the states the net visits (README)
   rounds: 3                     # relabel-and-retrain rounds (0: the net of the train stage is final)

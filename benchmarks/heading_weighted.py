@@ -11,9 +11,10 @@ the same instants: its heading at wp1 and its final heading (README: Headings). 
 trains the heading net as the ``heading`` stage does (:func:`run_train` on the stage's
 own pairs plus :func:`~paperlib.evaluation.heading.extra_pairs`, the ``heading``
 settings) with those pairs of the heading dataset weighted the same way (their
-``heading.own_pairs_repeat`` copies times ``--weight``; the free-heading pairs and the
-validation split as in the stage), then, unless ``--bc-only``, runs the stage's heading
-DAgger rounds from it with the same extra pairs. The nets are flown on the stage's
+``heading.own_pairs_repeat`` copies times ``--weight``: the stage's own
+``train.waypoint_weight``, :func:`paperlib.policy.stage.training_pairs`; the free-heading
+pairs and the validation split as in the stage), then, unless ``--bc-only``, runs the
+stage's heading DAgger rounds from it, weighted alike. The nets are flown on the stage's
 held-out heading tasks as the stage flies them and compared with the committed
 ``results/metrics/heading.json`` (its ``bc`` entry for ``--bc-only``).
 
@@ -60,9 +61,8 @@ from paperlib.evaluation.sim_compare import load_policy
 from paperlib.policy import train as train_module
 from paperlib.policy.export import NumpyPolicy
 from paperlib.policy.layout import OUTPUT_NAMES
-from paperlib.policy.stage import TRAIN_VAL, load_pairs, run_train, switch_radius
+from paperlib.policy.stage import TRAIN_VAL, near_waypoints, run_train
 from planner import machine
-from weighted_pairs import near_waypoints
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -117,19 +117,20 @@ def main() -> None:
     P = config.load(a.params)
     if not P.heading.free_pairs:
         ap.error("this compares with the stage's recipe, which has heading.free_pairs true")
+    P = P.model_copy(  # the stage's weighting (paperlib.policy.stage.training_pairs)
+        update={
+            "train": P.train.model_copy(
+                update={"waypoint_window_s": a.window, "waypoint_weight": a.weight}
+            )
+        }
+    )
     Ph, Pe = heading_params(P), eval_params(P)
     data, work = Path(a.data), Path(a.work)
     generate(Ph, data / "dataset")
     build_pairs(Ph, data / "dataset")
     pairs = data / "dataset" / "pairs"
     near = near_waypoints(pairs / TRAIN_VAL[0], data / "dataset", a.window)
-    (ei, eo), val = extra_pairs(P, pairs, a.free_pairs, a.free_dagger)
-    xi, yo = load_pairs(pairs / TRAIN_VAL[0], True, switch_radius(P))
-    copies = P.heading.own_pairs_repeat * (a.weight - 1)
-    extra = (
-        (np.concatenate([ei, *[xi[near]] * copies]), np.concatenate([eo, *[yo[near]] * copies])),
-        val,
-    )
+    extra = extra_pairs(P, pairs, a.free_pairs, a.free_dagger)
     generate(Pe, data / "bench")
     trajs = attach(trajectories(read_dataset(data / "bench")), Pe)
     tasks = [trajs[i].task for i in sorted(trajs)]
@@ -146,10 +147,11 @@ def main() -> None:
         "window_s": a.window,
         "weight": a.weight,
         "yaw_weight": a.yaw_weight,
-        "own_pairs": len(xi),
+        "own_pairs": len(near),
         "own_pairs_weighted": int(near.sum()),
         "own_weighted_share": float(near.mean()),
-        "extra_train_pairs": len(extra[0][0]),
+        "extra_train_pairs": len(extra[0][0])  # the free pairs, the copies of the own ones
+        + int(near.sum()) * P.heading.own_pairs_repeat * (a.weight - 1),
         "n_tasks": len(tasks),
     }
     if stage is not None:

@@ -10,10 +10,12 @@ t_f goes). Both are the last instants before a waypoint, a small share of the pa
 This trains the net as the ``train`` stage does (:func:`run_train`, ``train`` settings)
 with each training pair whose time lies in the last ``--window`` seconds before its
 plan's wp1 time or its final time counted ``--weight`` times (the MSE weighted by
-repetition: the extra copies are passed as ``extra`` pairs; the validation split is the
-stage's), then runs the ``dagger`` stage's rounds (:func:`run_dagger`) from that net with
-the same extra pairs (the relabelled pairs are not weighted). Both nets and the
-pipeline's (``--model``) are flown on the ``sim_compare`` tasks (with the hold and
+repetition: the stage's own ``train.waypoint_window_s`` and ``train.waypoint_weight``, set
+from ``--window`` and ``--weight``, see :func:`paperlib.policy.stage.training_pairs`; the
+validation split is the stage's), then runs the ``dagger`` stage's rounds
+(:func:`run_dagger`) from that net, weighted alike (the relabelled pairs are not). In
+the pipeline the same nets come from ``dvc exp run -S train.waypoint_weight=4``. Both
+nets and the pipeline's (``--model``) are flown on the ``sim_compare`` tasks (with the hold and
 alone), on track7 with the transition, and by ``wp1_loops``. Nothing of the pipeline is
 touched: nets, plans and stage reports go under ``--work``. ``--bc-only`` stops after
 ``train`` (its net flown by ``wp1_loops`` alone); with it, ``--seed`` changes the training
@@ -27,29 +29,14 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
-
 from dagger_variants import evaluate
 from paperlib import config
 from paperlib.dagger.stage import run_dagger
-from paperlib.dataset import read_dataset
-from paperlib.policy.stage import load_pairs, run_train, switch_radius
+from paperlib.policy.stage import TRAIN_VAL, near_waypoints, run_train
 from planner import machine
 from wp1_loops import loop_stats
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def near_waypoints(pairs: Path, data: Path, window_s: float) -> np.ndarray:
-    """(n,) bool: the pairs of ``pairs`` whose time lies in the last ``window_s`` seconds
-    before their plan's wp1 time or its final time."""
-    df = pd.read_parquet(pairs, columns=["task", "t_s"])
-    tasks = read_dataset(data).tasks.set_index("task")
-    t1 = tasks["wp1_time_s"].reindex(df["task"]).to_numpy()
-    tf = tasks["t_final_s"].reindex(df["task"]).to_numpy()
-    t = df["t_s"].to_numpy()
-    return ((t >= t1 - window_s) & (t < t1)) | ((t >= tf - window_s) & (t < tf))
 
 
 def main() -> None:
@@ -72,21 +59,21 @@ def main() -> None:
     P = config.load(a.params)
     if a.seed is not None:  # the training RNG only: the pairs files hold the split
         P = P.model_copy(update={"seed": a.seed})
-    data, work, bench = Path(a.data), Path(a.work), Path(a.bench)
-    train_file = data / "pairs" / "train.parquet"
-    near = near_waypoints(train_file, data, a.window)
-    xi, yo = load_pairs(train_file, pass_radius_m=switch_radius(P))
-    copies = a.weight - 1
-    extra = (
-        (np.tile(xi[near], (copies, 1)), np.tile(yo[near], (copies, 1))),
-        (np.zeros((0, xi.shape[1]), np.float32), np.zeros((0, yo.shape[1]), np.float32)),
+    P = P.model_copy(  # the stage's weighting (paperlib.policy.stage.training_pairs)
+        update={
+            "train": P.train.model_copy(
+                update={"waypoint_window_s": a.window, "waypoint_weight": a.weight}
+            )
+        }
     )
-    _, train_m = run_train(P, data / "pairs", work / "models_bc", work / "results", extra=extra)
+    data, work, bench = Path(a.data), Path(a.work), Path(a.bench)
+    near = near_waypoints(data / "pairs" / TRAIN_VAL[0], data, a.window)
+    _, train_m = run_train(P, data / "pairs", work / "models_bc", work / "results")
     out = {
         "window_s": a.window,
         "weight": a.weight,
         "seed": P.seed,
-        "train_pairs": len(xi),
+        "train_pairs": len(near),
         "weighted_pairs": int(near.sum()),
         "weighted_share": float(near.mean()),
         "train": train_m,
@@ -100,7 +87,6 @@ def main() -> None:
             work / "models",
             work / "dagger",
             work / "results",
-            extra=extra,
         )
         out |= {
             "dagger": {k: v for k, v in dagger_m.items() if k != "per_round"},

@@ -91,6 +91,10 @@ BAD = {
     ),
     "validation share": (_set("dataset", "val_fraction", 1.0), ["dataset.val_fraction", "1.0"]),
     "missing dataset key": (_drop("dataset", "shard_size"), ["dataset.shard_size", "missing"]),
+    "waypoint weight below 1": (
+        _set("train", "waypoint_weight", 0),
+        ["train.waypoint_weight", "greater than or equal to 1"],
+    ),
 }
 
 

@@ -38,6 +38,14 @@ from paperlib.dataset.pairs import delay_steps, states_at
 from paperlib.dataset.report import write_report
 from paperlib.dataset.store import ShardError, read_index, read_shard, shard_dir, write_shard
 from paperlib.policy import INPUT_NAMES, OUTPUT_NAMES, network_input
+from paperlib.policy.stage import (
+    near_waypoints,
+    run_train,
+    switch_radius,
+    training_pairs,
+    waypoint_copies,
+    with_extra,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -384,6 +392,60 @@ def test_build_pairs_split_by_trajectory(P, reference, tmp_path):
         "figures/cpc_dataset.png",
     ):
         assert (tmp_path / "results" / f).stat().st_size > 0
+
+
+def test_pairs_near_a_waypoint_enter_waypoint_weight_times(P, reference, tmp_path):
+    """``train.waypoint_weight``: the training pairs of the last ``waypoint_window_s``
+    before a plan's wp1 or its end enter that many times; the validation pairs once."""
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    Pv = P.model_copy(update={"dataset": P.dataset.model_copy(update={"val_fraction": 0.4})})
+    build_pairs(Pv, out)
+    pairs, w = out / "pairs", 0.1
+    near = near_waypoints(pairs / "train.parquet", out, w)
+    df = pd.read_parquet(pairs / "train.parquet", columns=["task", "t_s"])
+    per_window = w / P.sim.control_period_s  # one pair per control period
+    counts = pd.Series(near).groupby(df["task"]).sum()
+    assert len(counts) >= 2 and counts.between(2 * per_window - 2, 2 * per_window + 2).all()
+    last = df.groupby("task")["t_s"].idxmax()  # the pair at the end is past the plan's end
+    assert not near[last.to_numpy()].any()
+
+    base = with_extra(pairs, False, None, switch_radius(Pv))
+    assert all(np.array_equal(a, b) for a, b in zip(base, training_pairs(Pv, pairs), strict=True))
+    P3 = Pv.model_copy(
+        update={"train": Pv.train.model_copy(update={"waypoint_weight": 3, "waypoint_window_s": w})}
+    )
+    xi, yo, xv, yv = training_pairs(P3, pairs)
+    n, m = len(base[0]), int(near.sum())
+    assert len(xi) == len(yo) == n + 2 * m
+    for k in (n, n + m):
+        np.testing.assert_array_equal(xi[k : k + m], base[0][near])
+        np.testing.assert_array_equal(yo[k : k + m], base[1][near])
+    np.testing.assert_array_equal(xi[:n], base[0])
+    np.testing.assert_array_equal(xv, base[2])
+    np.testing.assert_array_equal(yv, base[3])
+
+    tiny = P3.model_copy(
+        update={"train": P3.train.model_copy(update={"hidden": (8,), "epochs": 1})}
+    )
+    _, metrics = run_train(tiny, pairs, tmp_path / "model", tmp_path / "results", progress=False)
+    assert metrics["n_train_pairs"] == n + 2 * m and metrics["n_val_pairs"] == len(xv)
+
+
+def test_heading_net_weights_its_own_pairs_against_the_free_ones() -> None:
+    """The heading net's own pairs enter ``heading.own_pairs_repeat`` times, so those near a
+    waypoint need that many times more copies to weigh ``train.waypoint_weight`` times."""
+    P0 = config.load(ROOT / "params.yaml")
+    assert P0.train.waypoint_weight == 1 and waypoint_copies(P0) == 0  # off by default
+
+    def copies(weight: int, free: bool, heading: bool) -> int:
+        t = P0.train.model_copy(update={"waypoint_weight": weight})
+        h = P0.heading.model_copy(update={"free_pairs": free, "own_pairs_repeat": 2})
+        return waypoint_copies(P0.model_copy(update={"train": t, "heading": h}), heading)
+
+    assert copies(4, True, True) == 6
+    assert copies(4, False, True) == copies(4, True, False) == 3
+    assert copies(1, True, True) == 0
 
 
 def test_fingerprint_covers_the_code_of_the_planner_it_runs() -> None:

@@ -162,6 +162,8 @@ class TrainParams(_Section):
     device: Literal["auto", "cpu", "cuda"]  #: "auto": CUDA when present
     pass_radius_m: PosFloat  #: wp1 counts as passed after a closest approach this close, m
     switch_after_pass: bool  #: once wp1 is passed the first target input is wp2 (policy.passing)
+    waypoint_window_s: PosFloat  #: pairs this close in time before wp1 or the end, s ...
+    waypoint_weight: Annotated[int, Field(ge=1)]  #: ... weigh this many times (1: unweighted)
 
 
 class DaggerParams(_Section):

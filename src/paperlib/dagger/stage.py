@@ -47,7 +47,7 @@ from paperlib.policy.stage import (
     configs,
     export_model,
     switch_radius,
-    with_extra,
+    training_pairs,
 )
 from paperlib.policy.train import load_checkpoint, train
 
@@ -227,7 +227,7 @@ def run_dagger(
     model, ck = load_checkpoint(Path(bc_dir) / CHECKPOINT)
     net, cfg = configs(P, heading)
     cfg = replace(cfg, epochs=P.dagger.epochs, lr=P.dagger.lr)
-    xi, yo, xv, yv = with_extra(data_dir / "pairs", heading, extra, switch_radius(P))
+    xi, yo, xv, yv = training_pairs(P, data_dir / "pairs", heading, extra)
     is_val = split_tasks(P.seed, P.dataset.n_tasks, P.dataset.val_fraction)
     ids = _tasks(P, data_dir)
     rate_bound = rl.planner_rate_bound(P)

@@ -15,6 +15,7 @@ import pandas as pd
 
 from paperlib.config import Params
 from paperlib.dataset.pairs import OUT_COLS, in_cols
+from paperlib.dataset.store import read_dataset
 from paperlib.policy import passing, symmetry
 from paperlib.policy.export import (
     NumpyPolicy,
@@ -69,6 +70,44 @@ def with_extra(
         return xi, yo, xv, yv
     (ei, eo), (evi, evo) = extra
     return tuple(np.concatenate([a, b]) for a, b in ((xi, ei), (yo, eo), (xv, evi), (yv, evo)))
+
+
+def near_waypoints(pairs_file: str | Path, dataset_dir: str | Path, window_s: float) -> np.ndarray:
+    """(n,) bool: the pairs of ``pairs_file`` whose time lies in the last ``window_s``
+    seconds before their plan's wp1 time or its final time (the plans of ``dataset_dir``)."""
+    df = pd.read_parquet(pairs_file, columns=["task", "t_s"])
+    tasks = read_dataset(dataset_dir).tasks.set_index("task")
+    t1 = tasks["wp1_time_s"].reindex(df["task"]).to_numpy()
+    tf = tasks["t_final_s"].reindex(df["task"]).to_numpy()
+    t = df["t_s"].to_numpy()
+    return ((t >= t1 - window_s) & (t < t1)) | ((t >= tf - window_s) & (t < tf))
+
+
+def waypoint_copies(P: Params, heading: bool = False) -> int:
+    """How many more times each training pair near a waypoint enters (:func:`training_pairs`):
+    ``train.waypoint_weight - 1``, times ``heading.own_pairs_repeat`` for the heading net
+    with ``heading.free_pairs`` (its own pairs already enter that many times)."""
+    repeat = P.heading.own_pairs_repeat if heading and P.heading.free_pairs else 1
+    return (P.train.waypoint_weight - 1) * repeat
+
+
+def training_pairs(
+    P: Params, pairs_dir: str | Path, heading: bool = False, extra: Extra | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Train and val inputs and targets of the net: :func:`with_extra`, then the training
+    pairs of ``pairs_dir`` near a waypoint (:func:`near_waypoints`,
+    ``train.waypoint_window_s``) :func:`waypoint_copies` more times, so that they weigh
+    ``train.waypoint_weight`` times as much as the others in the MSE (the validation pairs
+    are not weighted). The dataset's plans are read from the parent of ``pairs_dir``.
+    """
+    pairs_dir = Path(pairs_dir)
+    xi, yo, xv, yv = with_extra(pairs_dir, heading, extra, switch_radius(P))
+    copies = waypoint_copies(P, heading)
+    if copies == 0:
+        return xi, yo, xv, yv
+    near = near_waypoints(pairs_dir / TRAIN_VAL[0], pairs_dir.parent, P.train.waypoint_window_s)
+    own_i, own_o = xi[: len(near)][near], yo[: len(near)][near]
+    return np.concatenate([xi, *[own_i] * copies]), np.concatenate([yo, *[own_o] * copies]), xv, yv
 
 
 def configs(P: Params, heading: bool = False) -> tuple[NetConfig, TrainConfig]:
@@ -147,10 +186,11 @@ def run_train(
     ``results_dir/metrics/<tag>.json``, ``results_dir/tables/<tag>_history.csv`` and
     ``results_dir/figures/<tag>_loss.png``. ``heading`` trains the net of the heading
     layout on pairs of a heading-constrained dataset (the ``heading`` stage). ``extra``:
-    more (train, val) pairs of the same layout, added to the dataset's.
+    more (train, val) pairs of the same layout, added to the dataset's; the pairs near a
+    waypoint are weighted as :func:`training_pairs` says.
     """
     pairs_dir, model_dir, res = Path(pairs_dir), Path(model_dir), Path(results_dir)
-    xi, yo, xv, yv = with_extra(pairs_dir, heading, extra, switch_radius(P))
+    xi, yo, xv, yv = training_pairs(P, pairs_dir, heading, extra)
     net, cfg = configs(P, heading)
     if cfg.symmetry_augment:
         symmetry.check_vehicle(P.vehicle.to_vehicle())

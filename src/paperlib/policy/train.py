@@ -94,8 +94,9 @@ def train(
     model.to(dev)
 
     def norm(x: np.ndarray, y: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        xt = torch.as_tensor(x, dtype=torch.float32, device=dev)
-        yt = torch.as_tensor(y, dtype=torch.float32, device=dev)
+        # copies: pandas hands out read-only arrays, which torch will not wrap silently
+        xt = torch.tensor(x, dtype=torch.float32, device=dev)
+        yt = torch.tensor(y, dtype=torch.float32, device=dev)
         return (xt - model.in_mean) / model.in_std, (yt - model.out_mean) / model.out_std
 
     xtr, ytr = norm(train_in, train_out)
