@@ -40,7 +40,7 @@ from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
 from paperlib.evaluation.tracks import flower_task
 from paperlib.minco import flatness, optimize
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
+from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]
 _PENALTY = optimize.Penalty  # the pipeline's, kept: ``min_speed_penalty`` patches the name
@@ -146,7 +146,7 @@ def main() -> None:
         for name in variants
     }
     doc = {
-        "model": Path(a.model).name,
+        "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "v_min_m_s": a.v_min,
         "w_min": a.w_min,

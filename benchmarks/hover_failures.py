@@ -39,8 +39,7 @@ from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
 from paperlib.minco import optimize_time
 from paperlib.minco.flatness import thrust_vector
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
-from yaw_turn import _shown
+from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,7 +110,7 @@ def main() -> None:
     ref_out, flown_out, minco_out = np.array(ref_out), np.array(flown_out), np.array(minco_out)
     held = arrived & fm.held(r_hover) & handed
     out = {
-        "model": _shown(Path(a.model)),
+        "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "n_tasks": len(ids),
         "hover_check_radius_m": r_hover,

@@ -30,7 +30,16 @@ from paperlib.evaluation.tracks import PAPER_TASKS_MEAN_TF_S, PAPER_TRACK7, trac
 from paperlib.planning.cpc import CPCPlanner
 from paperlib.planning.multiphase import MultiPhasePlanner
 
+ROOT = Path(__file__).resolve().parents[1]
+
 STREAM_BENCH = 11  # RNG stream of the benchmark tasks (not the training tasks)
+
+
+def shown(path: str | Path) -> str:
+    """``path`` relative to the repository when inside it, else its name (no machine paths
+    in results)."""
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
 
 
 def machine() -> str:

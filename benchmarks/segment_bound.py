@@ -54,7 +54,7 @@ from paperlib.planning import transcription as tr
 from paperlib.planning.multiphase import finish
 from paperlib.planning.trajectory import Trajectory
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
+from planner import machine, shown
 from track_legs import TASKS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -238,7 +238,7 @@ def main() -> None:
     cpc = stage["cpc_tf_s"] if a.task == "track7" else None
     out = {
         "task": a.task,
-        "model": Path(a.model).name,
+        "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "nodes_per_phase": a.nodes,
         "via_tol_m": via_tol,

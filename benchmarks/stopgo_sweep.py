@@ -29,7 +29,7 @@ from paperlib.control.transition import StopAndGoController
 from paperlib.evaluation.multi_waypoint import fly, track_metrics, with_hold
 from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
+from planner import machine, shown
 from track_legs import TASKS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,7 +80,7 @@ def main() -> None:
         rows.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "errors_m"}), flush=True)
     doc = {
-        "model": Path(a.model).name,
+        "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "stage_radii_m": [P.d_tol_m, P.transition.pass_radius_m],
         "pass_check_m": mw.pass_check_m,

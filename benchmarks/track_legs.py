@@ -33,7 +33,7 @@ from paperlib.evaluation.tracks import flower_task, track7_task
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
+from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = {"track7": track7_task, "flower": flower_task}
@@ -103,7 +103,7 @@ def main() -> None:
     model_sha256 = hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest()
     doc = {
         "task": a.task,
-        "model": Path(a.model).name,
+        "model": shown(a.model),
         "model_sha256": model_sha256,
         "legs": rows,
         "machine": machine(),

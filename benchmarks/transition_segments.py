@@ -42,7 +42,7 @@ from paperlib.minco import Minco, flatness
 from paperlib.minco.optimize import Penalty, total_cost
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
+from planner import machine, shown
 from track_legs import TASKS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,7 +176,7 @@ def main() -> None:
     lag = float(f.tf_s - plan_tf)
     out = {
         "task": a.task,
-        "model": Path(a.model).name,
+        "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "flight_tf_s": float(f.tf_s),
         "plan_tf_s": plan_tf,

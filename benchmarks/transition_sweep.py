@@ -40,7 +40,7 @@ from paperlib.evaluation.multi_waypoint import fly_transition, run_flower
 from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
 from paperlib.evaluation.tracks import track7_task
 from paperlib.policy.stage import CHECKPOINT
-from planner import machine
+from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -121,7 +121,7 @@ def main() -> None:
             line += f" flower E_max={row['flower_emax_m']:.3f} done={row['flower_completed']}"
         print(line, flush=True)
     out = {
-        "model": Path(a.model).name,
+        "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "pass_check_m": mw.pass_check_m,
         "rows": rows,

@@ -22,7 +22,7 @@ from paperlib import config, quad, sim
 from paperlib.control.wncnet import WNCNetController
 from paperlib.dataset.store import read_dataset, trajectories
 from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
-from planner import machine
+from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,12 +31,6 @@ def turn(psi: float) -> np.ndarray:
     """Rotation matrix (3, 3) about z by ``psi`` rad."""
     c, s = np.cos(psi), np.sin(psi)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _shown(path: Path) -> str:
-    """``path`` relative to the repository when inside it (no machine paths in results)."""
-    path = path.resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
 
 
 def main() -> None:
@@ -81,7 +75,7 @@ def main() -> None:
         )  # fmt: skip
         print(rows[-1])
     out = {
-        "model": _shown(Path(a.model)),
+        "model": shown(a.model),
         "n_tasks": len(ids),
         "wp1_radius_m": radius,
         "delay_s": sp.delay_s,
