@@ -91,6 +91,11 @@ BAD = {
     ),
     "validation share": (_set("dataset", "val_fraction", 1.0), ["dataset.val_fraction", "1.0"]),
     "missing dataset key": (_drop("dataset", "shard_size"), ["dataset.shard_size", "missing"]),
+    "infinite float": (_set("train", "lr", float("inf")), ["train.lr", "finite", "inf"]),
+    "nan in a vector": (
+        _set("vehicle", "drag_per_s", [0.3, float("nan"), 0.1]),
+        ["vehicle.drag_per_s", "finite", "nan"],
+    ),
     "waypoint weight below 1": (
         _set("train", "waypoint_weight", 0),
         ["train.waypoint_weight", "greater than or equal to 1"],

@@ -29,7 +29,9 @@ class ConfigError(ValueError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    # allow_inf_nan=False: a YAML .inf or .nan is refused (a nan mass failed ``gt=0``,
+    # but an infinite learning rate or time limit loaded).
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
 
 
 class VehicleParams(_Section):
