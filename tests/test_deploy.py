@@ -24,7 +24,7 @@ from paperlib.deploy import frames
 from paperlib.deploy.failsafe import EndReason, check_state
 from paperlib.deploy.link import LockstepClock, open_link
 from paperlib.deploy.runner import Deployment, FlightOutcome
-from paperlib.deploy.settings import DeploySettings, settings_from
+from paperlib.deploy.settings import PAPER_FENCE_MAX_M, DeploySettings, settings_from
 from paperlib.deploy.sitl import SitlConfig, SitlVehicle, fly_lockstep, pty_pair
 from paperlib.deploy.throttle import ThrottleCurve
 from paperlib.deploy.track import Track, WaypointSwitcher, load_track, parse_track, track_dict
@@ -190,8 +190,10 @@ def test_track_file_and_stop_and_go_switcher(tmp_path) -> None:
     f.write_text(yaml.safe_dump(track_dict(t7)))
     back = load_track(f)
     np.testing.assert_allclose(back.points, t7.points)
-    with pytest.raises(ValueError, match="unknown keys"):
+    with pytest.raises(ValueError, match=r"unknown keys \['wp'\] \(a track has"):
         parse_track({"start": [0, 0, 1], "end": [1, 1, 1], "wp": []})
+    with pytest.raises(ValueError, match=r"t.yaml: missing \['end'\] \(a track has"):
+        parse_track({"start": [0, 0, 1]}, "t.yaml")
     sw = WaypointSwitcher(t7, 0.3)
     np.testing.assert_allclose(sw.targets()[0], t7.waypoints[0])
     assert not sw.update(t7.waypoints[0] + [0.0, 0.0, 0.5])
@@ -306,11 +308,18 @@ def test_heartbeat_loss_triggers_the_failsafe() -> None:
     assert sitl.mode == "land"
 
 
+def climb_policy(x: np.ndarray) -> np.ndarray:
+    """A stand-in net that climbs: zero rates, 1.3 times the hover thrust."""
+    return np.tile([0.0, 0.0, 0.0, 1.3 * VEH.hover_thrust_N], (len(x), 1))
+
+
 def test_geofence_and_absurd_state_failsafes(tiny_net) -> None:
-    fence = {"geofence_min_m": (-1.5, -0.5, 0.5), "geofence_max_m": (0.0, 1.0, 1.6)}
-    out, sitl = fly(load_net(tiny_net), geofence_margin_m=0.0, max_time_s=5.0, **fence)
+    # the task lies in the paper's room; climbing at 0.3 g leaves it through the ceiling
+    out, sitl = fly(climb_policy, geofence_margin_m=0.0, max_time_s=5.0)
     assert out.reason is EndReason.GEOFENCE and out.exit_code == 14, out.message
-    assert sitl.mode == "land"
+    assert "outside fence" in out.message and sitl.mode == "land"
+    z_top = out.log["pz"].max()  # the last tick logged inside, a tick's climb below the ceiling
+    assert PAPER_FENCE_MAX_M[2] - 0.1 < z_top <= PAPER_FENCE_MAX_M[2], z_top
     out, sitl = fly(load_net(tiny_net), max_speed_m_s=0.5, max_time_s=5.0)
     assert out.reason is EndReason.BAD_STATE and "speed" in out.message
     assert sitl.mode == "land"
@@ -335,6 +344,22 @@ def test_controller_exception_and_ctrl_c_land() -> None:
     assert out.reason is EndReason.INTERRUPTED and out.exit_code == 130
     assert sitl.mode == "land" and sitl.armed  # landing, not dropped (motors still on)
     assert out.summary["messages_sent"]["SET_ATTITUDE_TARGET"] > 250  # safe setpoints streamed
+
+
+def test_a_track_outside_the_fence_is_refused_before_connecting(tmp_path, capsys) -> None:
+    from paperlib.deploy.cli import main
+
+    far = Track(START, np.array([[50.0, 0.0, 1.0]]), WP2)  # a typo: 50 m for 5.0 m
+    with pytest.raises(ValueError, match=r"waypoint 1 \[50.0, 0.0, 1.0\] lies outside"):
+        Deployment(DeploySettings(), hover_policy, VEH, far)
+    low = Track(START, WP1[None], np.array([1.5, -0.5, -0.2]))  # below the floor
+    with pytest.raises(ValueError, match=r"track end .* outside the geofence box"):
+        Deployment(DeploySettings(), hover_policy, VEH, low)
+    track = tmp_path / "far.yaml"
+    track.write_text(json.dumps(track_dict(far)))
+    code = main(["--model", str(tmp_path / "none"), "--track", str(track), "--sitl"])
+    out = capsys.readouterr().out
+    assert code == 2 and "waypoint 1" in out and "geofence" in out, out
 
 
 def test_no_vehicle_and_start_too_far() -> None:
@@ -611,7 +636,7 @@ def test_track7_with_the_trained_net() -> None:
     grown to hold the simulated flight with 0.3 m to spare: the first transition
     overshoots waypoint 2 (x = 2.5 m) past the room's wall at x = 2.6 m (README, Status:
     issues 6 and 8)."""
-    from paperlib.deploy.settings import PAPER_FENCE_MAX_M, PAPER_FENCE_MIN_M
+    from paperlib.deploy.settings import PAPER_FENCE_MIN_M
     from paperlib.evaluation.multi_waypoint import fly_transition
     from paperlib.evaluation.sim_compare import sim_with_delay
     from paperlib.evaluation.tracks import track7_task

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from paperlib import config
+from paperlib.deploy.failsafe import check_track
 from paperlib.deploy.runner import Deployment
 from paperlib.deploy.settings import load_settings
 from paperlib.deploy.track import load_track
@@ -88,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = load_settings(args.settings, **overrides)
         track = load_track(args.track)
+        check_track(track, settings)
         P = config.load(args.params)
         vehicle = P.vehicle.to_vehicle()
         policy, ck = load_policy(args.model)

@@ -8,6 +8,7 @@ import numpy as np
 
 from paperlib import quad
 from paperlib.deploy.settings import DeploySettings
+from paperlib.deploy.track import Track
 
 
 class EndReason(Enum):
@@ -39,6 +40,24 @@ def fence_box(s: DeploySettings) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) corners of the geofence, m, world (the box grown by the margin)."""
     m = s.geofence_margin_m
     return np.asarray(s.geofence_min_m) - m, np.asarray(s.geofence_max_m) + m
+
+
+def check_track(track: Track, s: DeploySettings) -> None:
+    """Raise ``ValueError`` naming the first track point outside the fence's box.
+
+    The box itself, not the fence grown by ``geofence_margin_m``: that margin is room for
+    overshoot, and a target beyond the box would send the vehicle out of it.
+    """
+    lo, hi = np.asarray(s.geofence_min_m), np.asarray(s.geofence_max_m)
+    named = [("start", track.start)]
+    named += [(f"waypoint {i + 1}", w) for i, w in enumerate(track.waypoints.reshape(-1, 3))]
+    for name, p in [*named, ("end", track.end)]:
+        if np.any(p < lo) or np.any(p > hi):
+            raise ValueError(
+                f"track {name} {np.round(p, 3).tolist()} lies outside the geofence box "
+                f"{list(s.geofence_min_m)}..{list(s.geofence_max_m)} (deploy settings "
+                "geofence_min_m, geofence_max_m)"
+            )
 
 
 def check_state(x: np.ndarray, s: DeploySettings) -> tuple[EndReason, str] | None:

@@ -36,7 +36,7 @@ from paperlib.control.transition import TransitionController
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.deploy import frames
 from paperlib.deploy.autopilot import PROFILES
-from paperlib.deploy.failsafe import EndReason, check_state
+from paperlib.deploy.failsafe import EndReason, check_state, check_track
 from paperlib.deploy.flightlog import (
     CMD_COLS,
     STATE_COLS,
@@ -95,7 +95,8 @@ class Deployment:
     settings : link, autopilot, rate, failsafe limits, dry run.
     policy : net runtime, raw inputs (B, 13) -> raw outputs (B, 4) [omega, T].
     vehicle : physical limits (thrust range, hover thrust for the throttle curve).
-    track : start, waypoints, end (m, world ENU).
+    track : start, waypoints, end (m, world ENU); a point outside the geofence box raises
+        ``ValueError`` before anything is sent (:func:`~paperlib.deploy.failsafe.check_track`).
     delay_s : observation delay the net was trained for (checkpoint ``meta``), s.
     conn : an open pymavlink connection to use instead of ``settings.url``.
     log_path : Parquet flight log to write (and ``.summary.json`` beside it), or None.
@@ -121,6 +122,7 @@ class Deployment:
         params: Params | None = None,
         clock: Clock | LockstepClock | None = None,
     ) -> None:
+        check_track(track, settings)
         self.s, self.veh, self.track = settings, vehicle, track
         self.profile = PROFILES[settings.autopilot]
         t_max = settings.max_thrust_N if settings.max_thrust_N > 0 else vehicle.thrust_max_N

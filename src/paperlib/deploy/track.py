@@ -50,9 +50,13 @@ def parse_track(data: dict, source: str = "track") -> Track:
     """Validate a parsed YAML mapping into a :class:`Track`."""
     if not isinstance(data, dict):
         raise ValueError(f"{source}: a track must be a mapping, got {type(data).__name__}")
-    unknown, missing = set(data) - _KEYS, {"start", "end"} - set(data)
-    if unknown or missing:
-        raise ValueError(f"{source}: unknown keys {sorted(unknown)}, missing {sorted(missing)}")
+    problems = []
+    if unknown := sorted(set(data) - _KEYS):
+        problems.append(f"unknown keys {unknown}")
+    if missing := sorted({"start", "end"} - set(data)):
+        problems.append(f"missing {missing}")
+    if problems:
+        raise ValueError(f"{source}: {', '.join(problems)} (a track has {sorted(_KEYS)})")
     wps = data.get("waypoints") or []
     waypoints = np.array([_vec(w, f"waypoints[{i}]") for i, w in enumerate(wps)]).reshape(-1, 3)
     headings = data.get("headings_rad")
