@@ -362,6 +362,18 @@ def test_a_track_outside_the_fence_is_refused_before_connecting(tmp_path, capsys
     assert code == 2 and "waypoint 1" in out and "geofence" in out, out
 
 
+def test_the_simulated_vehicle_refuses_bad_settings(capsys) -> None:
+    from paperlib.deploy.sitl import main
+
+    with pytest.raises(ValueError, match=r"invalid state_rate_hz=0.0, loss_prob=1.5"):
+        SitlConfig(state_rate_hz=0.0, loss_prob=1.5)  # was a ZeroDivisionError, and all lost
+    params = ["--params", str(ROOT / "params.yaml"), "--duration", "0.1"]
+    assert main(["--url", "/dev/no-such-port:57600", *params]) == 2
+    assert "serial device '/dev/no-such-port' does not exist" in capsys.readouterr().out
+    assert main(["--latency", "-0.01", *params]) == 2
+    assert "latency_s=-0.01" in capsys.readouterr().out
+
+
 def test_no_vehicle_and_start_too_far() -> None:
     s = settings_from(url=f"udpin:127.0.0.1:{free_port()}", connect_timeout_s=0.5)
     out = Deployment(s, hover_policy, VEH, TASK).run()

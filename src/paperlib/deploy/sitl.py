@@ -85,6 +85,24 @@ class SitlConfig:
     land_speed_m_s: float = 0.7  #: descent speed of the internal LAND mode
     guid_options: int = 8  #: ArduPilot GUID_OPTIONS reported (8 = thrust, not climb rate)
 
+    def __post_init__(self) -> None:
+        checks = {
+            "state_rate_hz": self.state_rate_hz > 0,
+            "latency_s": self.latency_s >= 0,
+            "loss_prob": 0 <= self.loss_prob < 1,
+            "time_scale": self.time_scale > 0,
+            "hover_throttle": 0 < self.hover_throttle < 1,
+            "land_speed_m_s": self.land_speed_m_s > 0,
+            "start": len(self.start) == 3 and all(np.isfinite(self.start)),
+        }
+        wrong = [k for k, ok in checks.items() if not ok]
+        if wrong:
+            got = ", ".join(f"{k}={getattr(self, k)!r}" for k in wrong)
+            raise ValueError(
+                f"simulated vehicle: invalid {got} (rate, time scale, land speed > 0; "
+                "latency >= 0; loss in [0, 1); hover throttle in (0, 1); start 3 finite numbers)"
+            )
+
 
 class SitlVehicle:
     """The simulated vehicle; :meth:`run` serves it until ``stop`` is set.
@@ -431,24 +449,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=float("inf"), help="serve this long, s")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s sitl %(message)s")
-    P = config.load(args.params)
-    start = args.start
-    if start is None and args.track is not None:
-        from paperlib.deploy.track import load_track
+    try:
+        P = config.load(args.params)
+        start = args.start
+        if start is None and args.track is not None:
+            from paperlib.deploy.track import load_track
 
-        start = load_track(args.track).start.tolist()
-    cfg = SitlConfig(
-        url=args.url,
-        autopilot=args.autopilot,
-        latency_s=args.latency,
-        loss_prob=args.loss,
-        state_rate_hz=args.rate,
-        time_scale=args.time_scale,
-        odometry=args.odometry,
-        hover_throttle=args.hover_throttle,
-        start=tuple(start or SitlConfig.start),
-    )
-    sitl = SitlVehicle(cfg, P.vehicle.to_vehicle(), P.sim)
+            start = load_track(args.track).start.tolist()
+        cfg = SitlConfig(
+            url=args.url,
+            autopilot=args.autopilot,
+            latency_s=args.latency,
+            loss_prob=args.loss,
+            state_rate_hz=args.rate,
+            time_scale=args.time_scale,
+            odometry=args.odometry,
+            hover_throttle=args.hover_throttle,
+            start=tuple(start or SitlConfig.start),
+        )
+        sitl = SitlVehicle(cfg, P.vehicle.to_vehicle(), P.sim)
+    except (OSError, ValueError) as exc:  # a bad URL, params.yaml, track or setting
+        print(f"error: {exc}")
+        return 2
     with contextlib.suppress(KeyboardInterrupt):
         sitl.run(duration_s=args.duration)
     for t, e in sitl.events:
