@@ -221,6 +221,26 @@ def test_state_checks() -> None:
         settings_from({"rate": 100})
 
 
+@pytest.mark.parametrize(
+    "bad, needle",
+    [
+        ({"rate_hz": "100"}, "rate_hz must be a finite number, got '100'"),
+        ({"rate_hz": float("inf")}, "rate_hz must be a finite number, got inf"),
+        ({"max_speed_m_s": -1.0}, "max_speed_m_s must be > 0"),
+        ({"geofence_margin_m": -0.3}, "geofence_margin_m must be >= 0"),
+        ({"hover_throttle": 1.5}, "hover_throttle must lie in (0, 1)"),
+        ({"land_thrust_fraction": 1.2}, "land_thrust_fraction must lie in (0, 1)"),
+        ({"geofence_max_m": [2.6, 2.75]}, "geofence_max_m must be 3 finite numbers"),
+        ({"system_id": 1.5}, "system_id must be an integer"),
+        ({"on_complete": "crash"}, "on_complete must be land or hold"),
+    ],
+)
+def test_bad_deploy_settings_name_the_key(bad, needle) -> None:
+    with pytest.raises(ValueError) as info:
+        settings_from(bad)
+    assert needle in str(info.value)
+
+
 # ------------------------------------------------------------------------ end to end
 def _print(name: str, summary: dict) -> None:
     keys = (

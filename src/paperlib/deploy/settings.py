@@ -2,11 +2,13 @@
 
 Kept apart from ``params.yaml`` (the pipeline's parameters): these describe a flight
 set-up (link, autopilot, failsafe limits), not the experiment. Every key has a default;
-a YAML file overrides any subset and an unknown key is an error naming it.
+a YAML file overrides any subset. An unknown key, a wrong type, a non-finite number or a
+value out of range is a ``ValueError`` naming the key.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -17,6 +19,24 @@ import yaml
 #: Table II (x from -2.8 to 2.5 m), floor at z = 0.
 PAPER_FENCE_MIN_M = (-2.9, -2.75, 0.0)
 PAPER_FENCE_MAX_M = (2.6, 2.75, 2.0)
+
+#: settings that must be > 0, and those that must be >= 0 (every float must be finite)
+_POSITIVE = (
+    "rate_hz",
+    "connect_timeout_s",
+    "heartbeat_timeout_s",
+    "state_timeout_s",
+    "engage_timeout_s",
+    "switch_radius_m",
+    "arrival_radius_m",
+    "max_time_s",
+    "time_scale",
+    "request_period_s",
+    "start_radius_m",
+    "max_speed_m_s",
+    "max_rate_rad_s",
+)
+_NON_NEGATIVE = ("prestream_s", "settle_s", "geofence_margin_m", "failsafe_stream_s")
 
 
 @dataclass(frozen=True)
@@ -56,26 +76,36 @@ class DeploySettings:
     dry_run: bool = False  #: run everything but send no setpoint, mode, arm or land command
 
     def __post_init__(self) -> None:
-        if self.autopilot not in ("px4", "ardupilot"):
-            raise ValueError(f"autopilot must be px4 or ardupilot, got {self.autopilot!r}")
-        if self.strategy not in ("stop_and_go", "transition"):
-            raise ValueError(f"strategy must be stop_and_go or transition, got {self.strategy!r}")
-        if self.on_complete not in ("land", "hold"):
-            raise ValueError(f"on_complete must be land or hold, got {self.on_complete!r}")
-        for name in (
-            "rate_hz",
-            "connect_timeout_s",
-            "heartbeat_timeout_s",
-            "state_timeout_s",
-            "engage_timeout_s",
-            "switch_radius_m",
-            "arrival_radius_m",
-            "max_time_s",
-            "time_scale",
-            "request_period_s",
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type == "float" and not _finite(v):
+                raise ValueError(f"deploy setting {f.name} must be a finite number, got {v!r}")
+            if f.type == "int" and (isinstance(v, bool) or not isinstance(v, int)):
+                raise ValueError(f"deploy setting {f.name} must be an integer, got {v!r}")
+        for name, allowed in (
+            ("autopilot", ("px4", "ardupilot")),
+            ("strategy", ("stop_and_go", "transition")),
+            ("on_complete", ("land", "hold")),
         ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"{name} must be {' or '.join(allowed)}, got {getattr(self, name)!r}"
+                )
+        for name in _POSITIVE:
             if not getattr(self, name) > 0:
                 raise ValueError(f"deploy setting {name} must be > 0, got {getattr(self, name)}")
+        for name in _NON_NEGATIVE:
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"deploy setting {name} must be >= 0, got {getattr(self, name)}")
+        for name in ("hover_throttle", "land_thrust_fraction"):
+            if not 0 < getattr(self, name) < 1:
+                raise ValueError(
+                    f"deploy setting {name} must lie in (0, 1), got {getattr(self, name)}"
+                )
+        for name in ("geofence_min_m", "geofence_max_m"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(_finite(c) for c in v):
+                raise ValueError(f"deploy setting {name} must be 3 finite numbers, got {v!r}")
         if any(lo >= hi for lo, hi in zip(self.geofence_min_m, self.geofence_max_m, strict=True)):
             raise ValueError(
                 f"geofence_min_m {self.geofence_min_m} must be below geofence_max_m "
@@ -95,9 +125,14 @@ def settings_from(data: dict[str, Any] | None = None, **overrides: Any) -> Deplo
     if unknown:
         raise ValueError(f"unknown deploy settings {unknown}; known: {sorted(known)}")
     for key in ("geofence_min_m", "geofence_max_m"):
-        if key in merged:
-            merged[key] = tuple(float(v) for v in merged[key])
+        if key in merged and isinstance(merged[key], list | tuple):
+            merged[key] = tuple(merged[key])
     return replace(DeploySettings(), **merged)
+
+
+def _finite(v: object) -> bool:
+    """A real number (an int or a float, not a bool or a string) that is finite."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def load_settings(path: str | Path | None, **overrides: Any) -> DeploySettings:
