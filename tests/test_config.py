@@ -96,10 +96,6 @@ BAD = {
         _set("vehicle", "drag_per_s", [0.3, float("nan"), 0.1]),
         ["vehicle.drag_per_s", "finite", "nan"],
     ),
-    "paper flight outside the box": (
-        _set("heading", "paper_wp1_m", [0.0, 6.0, 1.4]),
-        ["heading.paper_wp1_m [0.0, 6.0, 1.4]", "outside the box", "box.min_m"],
-    ),
     "waypoint weight below 1": (
         _set("train", "waypoint_weight", 0),
         ["train.waypoint_weight", "greater than or equal to 1"],

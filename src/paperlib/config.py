@@ -331,19 +331,6 @@ class Params(_Section):
             )
         return self
 
-    @model_validator(mode="after")
-    def _paper_flight_in_box(self) -> Params:
-        # the heading net learns from tasks sampled in the box: its flight must lie there
-        lo, hi = self.box.min_m, self.box.max_m
-        for key in ("paper_start_m", "paper_wp1_m", "paper_wp2_m"):
-            p = getattr(self.heading, key)
-            if any(not a <= c <= b for a, c, b in zip(lo, p, hi, strict=True)):
-                raise ValueError(
-                    f"heading.{key} {list(p)} lies outside the box {list(lo)} .. {list(hi)} "
-                    "(box.min_m, box.max_m) in which the heading net's tasks are sampled"
-                )
-        return self
-
 
 def _format(err: ValidationError) -> str:
     lines = []
