@@ -104,7 +104,7 @@ class DeploySettings:
                 )
         for name in ("geofence_min_m", "geofence_max_m"):
             v = getattr(self, name)
-            if len(v) != 3 or not all(_finite(c) for c in v):
+            if not isinstance(v, list | tuple) or len(v) != 3 or not all(map(_finite, v)):
                 raise ValueError(f"deploy setting {name} must be 3 finite numbers, got {v!r}")
         if any(lo >= hi for lo, hi in zip(self.geofence_min_m, self.geofence_max_m, strict=True)):
             raise ValueError(
