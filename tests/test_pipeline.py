@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
@@ -211,6 +214,29 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     for fig in figs:
         assert (res / "figures" / f"{fig}.png").stat().st_size > 1000
     assert "| metric" in (res / "tables" / "sim_compare.md").read_text()
+
+
+def readme_example() -> str:
+    """The Python block of the README's section "Use from Python"."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("\n## Use from Python\n", 1)[1].split("\n## ", 1)[0]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_readme_example_runs(tiny_run: Path) -> None:
+    """The README's example flies the tiny pipeline's net (its params.yaml and models/)."""
+    out = subprocess.run(
+        [sys.executable, "-c", readme_example()],
+        cwd=tiny_run,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    two, many = out.stdout.splitlines()[-2:]
+    # the tiny net may not arrive (nan), the planner always does
+    assert re.fullmatch(r"t_f net (\d+\.\d\d|nan) s, CPC \d+\.\d\d s; wp1 error \d+\.\d\d m", two)
+    assert re.fullmatch(r"t_f (\d+\.\d\d|nan) s, largest waypoint error \d+\.\d\d m", many)
 
 
 # ------------------------------------------------------------------ stage dependencies
