@@ -3,6 +3,7 @@ kill -9, corruption detection, pairs (paper eqs. 6-7) and the train/validation s
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -230,6 +231,86 @@ def test_corrupted_shard_is_detected_and_regenerated(P, reference, client, tmp_p
     res = generate(P, out, client=client, progress=False)
     assert res.computed == [0] and "truncated" in res.rejected[0]
     assert_same(reference, out)
+
+
+def _manifest(out: Path, shard: int) -> Path:
+    return shard_dir(out, shard) / "manifest.json"
+
+
+def _no_manifest(out: Path) -> None:
+    _manifest(out, 0).unlink()
+
+
+def _garbled_manifest(out: Path) -> None:
+    _manifest(out, 0).write_text("{not json")
+
+
+def _other_tasks(out: Path) -> None:
+    m = json.loads(_manifest(out, 0).read_text())
+    _manifest(out, 0).write_text(json.dumps(m | {"tasks": [0, 2]}))
+
+
+def _missing_table(out: Path) -> None:
+    (shard_dir(out, 0) / "failed.parquet").unlink()
+
+
+def _not_parquet(out: Path) -> None:  # garbage whose hash the manifest agrees with
+    f = shard_dir(out, 0) / "tasks.parquet"
+    f.write_bytes(b"PAR1 but not really")
+    m = json.loads(_manifest(out, 0).read_text())
+    m["files"]["tasks.parquet"] = hashlib.sha256(f.read_bytes()).hexdigest()
+    _manifest(out, 0).write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (_no_manifest, "no readable manifest.json"),
+        (_garbled_manifest, "no readable manifest.json"),
+        (_other_tasks, r"holds tasks \[0, 2\], expected \[0, 1\]"),
+        (_missing_table, r"cannot read failed\.parquet"),
+        (_not_parquet, r"tasks\.parquet is not readable Parquet"),
+    ],
+)
+def test_a_damaged_shard_names_its_damage_and_is_regenerated(
+    P, reference, client, tmp_path, damage, message
+):
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    damage(out)
+    with pytest.raises(ShardError, match=rf"^shard 0 \(.*\): {message}"):
+        read_shard(out, 0, [0, 1], fingerprint(P))
+    res = generate(P, out, client=client, progress=False)
+    assert res.computed == [0] and list(res.rejected) == [0]
+    assert_same(reference, out)
+
+
+def test_inconsistent_tables_are_refused_before_writing(P, reference, tmp_path):
+    shard = next(
+        s
+        for s in range(3)
+        if len(read_shard(reference, s, [2 * s, 2 * s + 1], fingerprint(P))["tasks"])
+    )
+    ids = [2 * shard, 2 * shard + 1]
+    good = read_shard(reference, shard, ids, fingerprint(P))
+    first = good["tasks"]["task"].iloc[0]
+    bad = {
+        "tables ['failed'] missing": {k: v for k, v in good.items() if k != "failed"},
+        "are both solved and failed": good
+        | {"failed": pd.concat([good["failed"], good["tasks"][["task"]].head(1)])},
+        "node table's tasks differ": good
+        | {"nodes": good["nodes"][good["nodes"]["task"] != first]},
+        "node table has": good | {"nodes": good["nodes"].iloc[:-1]},
+    }
+    for message, tables in bad.items():
+        with pytest.raises(ShardError) as err:
+            write_shard(tmp_path, 9, ids, tables, "fp")
+        assert str(err.value).startswith("shard 9 (before writing): ") and message in str(err.value)
+    with pytest.raises(ShardError, match=r"tables hold tasks .*, expected \[7\]"):
+        write_shard(tmp_path, 9, [7], good, "fp")
+    assert not (tmp_path / "shards").exists()  # nothing written
+    with pytest.raises(ShardError, match=r"no readable dataset index.*run generate first"):
+        read_index(tmp_path)
 
 
 def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):

@@ -11,6 +11,7 @@ import pytest
 from paperlib import config, quad
 from paperlib.dataset.tasks import sample_task
 from paperlib.planning import PlanningError, Status, Task, TaskError, Trajectory, validate
+from paperlib.planning import transcription as tr
 from paperlib.planning.cpc import CPCPlanner
 from paperlib.planning.multiphase import MultiPhasePlanner
 
@@ -209,3 +210,23 @@ def test_start_state_must_match_the_start_and_be_a_state() -> None:
     with pytest.raises(TaskError, match="non-unit quaternion"):
         Task(np.array([0.0, 0.0, 1.0]), np.array([[2.0, 0, 1]]), start_state=bad)
     assert np.array_equal(Task(x0[quad.P], np.array([[2.0, 0, 1]])).initial_state, x0)
+
+
+def test_compiled_nlp_gives_the_expanded_plan_and_is_compiled_once(tmp_path, monkeypatch) -> None:
+    """``planner.codegen`` (the pipeline's default): the C-compiled NLP finds the plan of
+    the SX-expanded one, its library is cached in ``PAPERLIB_CACHE`` and a fresh process
+    (the in-memory table emptied) loads it without compiling again."""
+    monkeypatch.setenv("PAPERLIB_CACHE", str(tmp_path))
+    task = Task([0.0, 0.0, 1.0], [[0.8, 0.3, 1.1]], name="one leg")
+    pp = PP.model_copy(update={"nodes_min": 10, "nodes_max": 10})
+    ref = MultiPhasePlanner(VEH, pp, D_TOL).plan(task)
+    cg = pp.model_copy(update={"codegen": True})
+    built = MultiPhasePlanner(VEH, cg, D_TOL).plan(task)
+    (lib,) = tr.cache_dir().glob("*.so")
+    assert built.t_final == pytest.approx(ref.t_final, rel=1e-6)
+    np.testing.assert_allclose(built.x, ref.x, atol=1e-5)
+    monkeypatch.setattr(tr, "_MEMORY", {})
+    monkeypatch.setattr(tr.subprocess, "run", lambda *a, **k: pytest.fail("compiled again"))
+    again = MultiPhasePlanner(VEH, cg, D_TOL).plan(task)
+    np.testing.assert_array_equal(again.x, built.x)
+    assert list(tr.cache_dir().glob("*")) == [lib]  # no partial file left beside it
