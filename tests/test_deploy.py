@@ -22,6 +22,7 @@ import pytest
 from paperlib import config, quad
 from paperlib.deploy import frames
 from paperlib.deploy.failsafe import EndReason, check_state
+from paperlib.deploy.flightlog import CMD_COLS
 from paperlib.deploy.link import LockstepClock, open_link
 from paperlib.deploy.runner import Deployment, FlightOutcome
 from paperlib.deploy.settings import PAPER_FENCE_MAX_M, DeploySettings, settings_from
@@ -214,6 +215,13 @@ def test_state_checks() -> None:
     fast = x.copy()
     fast[3] = 20.0
     assert check_state(fast, s)[0] is EndReason.BAD_STATE
+    spin = x.copy()
+    spin[quad.W] = [0.0, 0.0, -1.01 * s.max_rate_rad_s]
+    reason, message = check_state(spin, s)
+    assert reason is EndReason.BAD_STATE and message.startswith("body rate ")
+    skew = x.copy()
+    skew[quad.Q] *= 1.2  # a broken attitude estimate
+    assert check_state(skew, s) == (EndReason.BAD_STATE, "attitude quaternion norm 1.200 is not 1")
     out = x.copy()
     out[0] = 3.5
     assert check_state(out, s)[0] is EndReason.GEOFENCE
@@ -360,6 +368,18 @@ def test_controller_exception_and_ctrl_c_land() -> None:
     out, sitl = fly(failing(RuntimeError("boom"), 250), max_time_s=20)
     assert out.reason is EndReason.CONTROLLER_ERROR and "boom" in out.message
     assert out.exit_code == 16 and sitl.mode == "land"
+
+    calls = [0]
+
+    def breaks(x: np.ndarray) -> np.ndarray:  # a net whose output turns NaN in flight
+        calls[0] += 1
+        return np.full((len(x), 4), np.nan) if calls[0] > 250 else hover_policy(x)
+
+    out, sitl = fly(breaks, max_time_s=20)
+    assert out.reason is EndReason.CONTROLLER_ERROR and "safe command" in out.message
+    assert out.exit_code == 16 and sitl.mode == "land"
+    flown = out.log[out.log["phase"] == "fly"]
+    assert len(flown) >= 250 and np.isfinite(flown[list(CMD_COLS)].to_numpy()).all()
     out, sitl = fly(failing(KeyboardInterrupt(), 250), max_time_s=20)
     assert out.reason is EndReason.INTERRUPTED and out.exit_code == 130
     assert sitl.mode == "land" and sitl.armed  # landing, not dropped (motors still on)
