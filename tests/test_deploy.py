@@ -9,6 +9,8 @@ from __future__ import annotations
 import contextlib
 import json
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -400,6 +402,21 @@ def test_a_track_outside_the_fence_is_refused_before_connecting(tmp_path, capsys
     code = main(["--model", str(tmp_path / "none"), "--track", str(track), "--sitl"])
     out = capsys.readouterr().out
     assert code == 2 and "waypoint 1" in out and "geofence" in out, out
+    # a good track before the net is trained (no make repro yet): one line, exit 2
+    code = main(["--model", str(tmp_path / "none"), "--track", "single", "--sitl"])
+    out = capsys.readouterr().out
+    assert code == 2 and out.startswith("error: no checkpoint at ") and "dvc repro" in out, out
+
+
+def test_python_m_paperlib_deploy_exits_with_the_cli_code(tmp_path) -> None:
+    run = subprocess.run(
+        [sys.executable, "-m", "paperlib.deploy", "--track", str(tmp_path / "no.yaml")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 2 and run.stdout.startswith("error: "), run.stdout + run.stderr
+    assert "no.yaml" in run.stdout
 
 
 def test_the_simulated_vehicle_refuses_bad_settings(capsys) -> None:
