@@ -355,6 +355,16 @@ def test_geofence_and_absurd_state_failsafes(tiny_net) -> None:
     assert sitl.mode == "land"
 
 
+def test_px4_refuses_offboard_without_the_prestream() -> None:
+    """PX4 enters OFFBOARD only after about a second of setpoints; with none streamed
+    first (``prestream_s: 0``) and a short ``engage_timeout_s`` the run never engages,
+    ends in ENGAGE_FAILED (exit 17) and leaves the vehicle in LAND."""
+    out, sitl = fly(hover_policy, prestream_s=0.0, engage_timeout_s=0.5, max_time_s=10)
+    assert out.reason is EndReason.ENGAGE_FAILED and out.exit_code == 17, out.message
+    assert any(e.endswith("rejected") for _, e in sitl.events) and sitl.mode == "land"
+    assert not (out.log["phase"] == "fly").any()
+
+
 def test_controller_exception_and_ctrl_c_land() -> None:
     def failing(exc: BaseException, after: int):
         calls = [0]
