@@ -695,6 +695,23 @@ def test_a_controller_slower_than_the_period_is_reported_behind_schedule(caplog)
     assert s["behind_schedule"] in caplog.text
 
 
+def test_a_stalled_companion_is_landed_by_the_autopilot() -> None:
+    """The deploy loop stalls for 1 s in flight (a hung USB link, a swap storm): PX4 gets
+    no setpoint for ``offboard_loss_s`` (COM_OF_LOSS_T) and lands on its own; back, the
+    script sees the vehicle out of its mode and ends in LOST_CONTROL (exit 19)."""
+    calls = [0]
+
+    def stalls(x: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        if calls[0] == 100:
+            time.sleep(1.0)
+        return hover_policy(x)
+
+    out, sitl = fly(stalls, max_time_s=10)
+    assert out.reason is EndReason.LOST_CONTROL and out.exit_code == 19, out.message
+    assert any("setpoint stream lost" in e for _, e in sitl.events) and sitl.mode == "land"
+
+
 def test_lockstep_flights_are_repeatable() -> None:
     """Two lockstep flights give the same flight log, bit for bit (wall-clock compute aside)."""
     logs = []
