@@ -220,7 +220,7 @@ def test_compiled_nlp_gives_the_expanded_plan_and_is_compiled_once(tmp_path, mon
     task = Task([0.0, 0.0, 1.0], [[0.8, 0.3, 1.1]], name="one leg")
     pp = PP.model_copy(update={"nodes_min": 10, "nodes_max": 10})
     ref = MultiPhasePlanner(VEH, pp, D_TOL).plan(task)
-    cg = pp.model_copy(update={"codegen": True})
+    cg = pp.model_copy(update={"codegen": True, "codegen_flags": "-O0"})  # compiles fastest
     built = MultiPhasePlanner(VEH, cg, D_TOL).plan(task)
     (lib,) = tr.cache_dir().glob("*.so")
     assert built.t_final == pytest.approx(ref.t_final, rel=1e-6)
