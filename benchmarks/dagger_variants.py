@@ -40,8 +40,9 @@ from paperlib.dagger import relabel as rl
 from paperlib.dagger.stage import _tasks, fly, plan_visits
 from paperlib.dataset.tasks import split_tasks
 from paperlib.evaluation.multi_waypoint import fly_transition
-from paperlib.evaluation.sim_compare import load_policy, run_sim_compare, sim_with_delay
+from paperlib.evaluation.sim_compare import run_sim_compare, sim_with_delay
 from paperlib.evaluation.tracks import track7_task
+from paperlib.policy.export import load_policy
 from paperlib.policy.passing import passed_along
 from paperlib.policy.stage import CHECKPOINT, configs, export_model, load_pairs, switch_radius
 from paperlib.policy.train import load_checkpoint, train

@@ -25,10 +25,10 @@ import numpy as np
 
 from inference import latency
 from paperlib import config, quad
-from paperlib.deploy.cli import load_policy
 from paperlib.deploy.settings import settings_from
 from paperlib.deploy.sitl import SitlConfig, fly_lockstep
 from paperlib.deploy.track import load_track
+from paperlib.policy.export import load_policy
 from planner import machine
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -36,9 +36,10 @@ import numpy as np
 from paperlib import config
 from paperlib.control.transition import guess_durations, segment_params
 from paperlib.evaluation.multi_waypoint import fly_transition
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import flower_task
 from paperlib.minco import flatness, optimize
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine, shown
 

@@ -57,9 +57,8 @@ from paperlib.evaluation.heading import (
     heading_params,
 )
 from paperlib.evaluation.metrics import planned_metrics
-from paperlib.evaluation.sim_compare import load_policy
 from paperlib.policy import train as train_module
-from paperlib.policy.export import NumpyPolicy
+from paperlib.policy.export import NumpyPolicy, load_policy
 from paperlib.policy.layout import OUTPUT_NAMES
 from paperlib.policy.stage import TRAIN_VAL, near_waypoints, run_train
 from planner import machine

@@ -35,9 +35,10 @@ from paperlib.control import hold as hold_mod
 from paperlib.control.tracking import acceleration
 from paperlib.dataset.store import read_dataset, trajectories
 from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import optimize_time
 from paperlib.minco.flatness import thrust_vector
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine, shown
 

@@ -47,12 +47,13 @@ from paperlib.config import PlannerParams
 from paperlib.control.tracking import TrackingController, TrajectoryReference
 from paperlib.control.transition import TransitionController
 from paperlib.evaluation.multi_waypoint import fly, track_metrics, with_hold
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import Minco, flatness
 from paperlib.planning import Task
 from paperlib.planning import transcription as tr
 from paperlib.planning.multiphase import finish
 from paperlib.planning.trajectory import Trajectory
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine, shown
 from track_legs import TASKS

@@ -28,10 +28,11 @@ import numpy as np
 from paperlib import config, quad
 from paperlib.control.transition import TransitionController
 from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import flower_task, track7_task
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine, shown
 

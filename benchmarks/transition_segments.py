@@ -37,10 +37,11 @@ from paperlib import config, quad
 from paperlib.control.transition import segment_params
 from paperlib.evaluation.metrics import planned_metrics
 from paperlib.evaluation.multi_waypoint import fly_transition
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import Minco, flatness
 from paperlib.minco.optimize import Penalty, total_cost
 from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine, shown
 from track_legs import TASKS

@@ -37,8 +37,9 @@ from paperlib import config, quad
 from paperlib.control.transition import TransitionController
 from paperlib.evaluation import multi_waypoint
 from paperlib.evaluation.multi_waypoint import fly_transition, run_flower
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import track7_task
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine, shown
 

@@ -28,7 +28,8 @@ import numpy as np
 from paperlib import config, quad
 from paperlib.dataset import read_dataset, trajectories
 from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
+from paperlib.policy.export import load_policy
 from paperlib.policy.stage import CHECKPOINT
 from planner import machine
 

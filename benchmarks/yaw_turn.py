@@ -21,7 +21,8 @@ import numpy as np
 from paperlib import config, quad, sim
 from paperlib.control.wncnet import WNCNetController
 from paperlib.dataset.store import read_dataset, trajectories
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
+from paperlib.policy.export import load_policy
 from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]

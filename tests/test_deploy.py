@@ -135,7 +135,7 @@ def fly(
 
 
 def load_net(path: Path):
-    from paperlib.deploy.cli import load_policy
+    from paperlib.policy.export import load_policy
 
     return load_policy(path)[0]
 

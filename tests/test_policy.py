@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +17,13 @@ from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy import HEADING_INPUT_NAMES, INPUT_NAMES, as_heading_inputs, network_input
 from paperlib.policy.export import (
+    CHECKPOINT,
     NumpyPolicy,
     OnnxPolicy,
     TorchPolicy,
     export_onnx,
     export_torchscript,
+    load_policy,
 )
 from paperlib.policy.network import NetConfig, WNCNet
 from paperlib.policy.train import TrainConfig, load_checkpoint, save_checkpoint, train
@@ -88,6 +91,22 @@ def test_exports_and_runtimes_match_the_model(trained, tmp_path) -> None:
         np.testing.assert_allclose(rt(xi[:50]), ref, rtol=1e-5, atol=1e-5, err_msg=name)
         np.testing.assert_allclose(rt(xi[0]), ref[0], rtol=1e-5, atol=1e-5, err_msg=name)
     assert ck["meta"]["delay_s"] == 0.03 and tuple(ck["inputs"]) == INPUT_NAMES
+
+
+def test_load_policy_reads_a_model_directory_or_a_checkpoint_file(trained, tmp_path) -> None:
+    res, xi, _ = trained
+    save_checkpoint(tmp_path / CHECKPOINT, res.model, {"delay_s": 0.02})
+    ref = NumpyPolicy(res.model)(xi[:20])
+    for where in (tmp_path, tmp_path / CHECKPOINT, str(tmp_path)):
+        policy, ck = load_policy(where)
+        np.testing.assert_array_equal(policy(xi[:20]), ref)
+        assert ck["meta"]["delay_s"] == 0.02
+    with pytest.raises(FileNotFoundError, match=re.escape(f"no checkpoint at {tmp_path / 'none'}")):
+        load_policy(tmp_path / "none")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match=re.escape(str(empty / CHECKPOINT))):
+        load_policy(empty)
 
 
 def test_controller_input_is_the_dataset_layout(pairs) -> None:

@@ -199,7 +199,7 @@ def test_transition_real_net_if_trained(params) -> None:
     ckpt = Path(__file__).resolve().parents[1] / "models" / "wncnet.ckpt"
     if not ckpt.exists():
         pytest.skip("models/wncnet.ckpt not trained yet (dvc repro dagger)")
-    from paperlib.evaluation.sim_compare import load_policy
+    from paperlib.policy.export import load_policy
 
     policy, _ = load_policy(ckpt.parent)
     wps = np.array([[1.5, 0, 1.0], [3.0, 0.5, 1.2], [4.5, 0.5, 1.0], [6.0, 0.0, 1.0]])

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-from pathlib import Path
 from typing import Any
 
 from paperlib import config
@@ -12,20 +11,6 @@ from paperlib.deploy.failsafe import check_track
 from paperlib.deploy.runner import Deployment
 from paperlib.deploy.settings import load_settings
 from paperlib.deploy.track import load_track
-
-
-def load_policy(model: str | Path):
-    """(NumpyPolicy, checkpoint) from ``models/`` (``wncnet.ckpt`` inside) or a ``.ckpt`` file."""
-    from paperlib.policy.export import NumpyPolicy
-    from paperlib.policy.stage import CHECKPOINT
-    from paperlib.policy.train import load_checkpoint
-
-    path = Path(model)
-    path = path / CHECKPOINT if path.is_dir() else path
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path} (train the net: dvc repro dagger)")
-    net, ck = load_checkpoint(path)
-    return NumpyPolicy(net), ck
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         check_track(track, settings)
         P = config.load(args.params)
         vehicle = P.vehicle.to_vehicle()
+        from paperlib.policy.export import load_policy  # torch: not needed for --help
+
         policy, ck = load_policy(args.model)
     except (OSError, ValueError) as exc:
         print(f"error: {exc}")

@@ -30,11 +30,10 @@ from paperlib.dagger.stage import run_dagger, stored_pairs
 from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
 from paperlib.dataset.headings import attach
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
-from paperlib.evaluation.sim_compare import load_policy
 from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy import as_heading_inputs
-from paperlib.policy.export import NumpyPolicy
+from paperlib.policy.export import NumpyPolicy, load_policy
 from paperlib.policy.stage import (
     TRAIN_VAL,
     Extra,

@@ -34,7 +34,7 @@ from paperlib.control.tracking import MincoReference, TrackingController, Trajec
 from paperlib.control.transition import StopAndGoController, TransitionController
 from paperlib.control.wncnet import Policy
 from paperlib.evaluation.metrics import planned_metrics
-from paperlib.evaluation.sim_compare import load_policy, sim_with_delay
+from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import (
     MOVING_FLIGHTS,
     PAPER_TRACK7,
@@ -46,6 +46,7 @@ from paperlib.minco import optimize_time
 from paperlib.planning import Task
 from paperlib.planning.cpc import CPCPlanner
 from paperlib.planning.multiphase import MultiPhasePlanner
+from paperlib.policy.export import load_policy
 
 
 @dataclass

@@ -20,9 +20,7 @@ from paperlib.dataset.generate import GenerationResult
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
 from paperlib.evaluation.tracks import PAPER_SIM, single_task
 from paperlib.planning.multiphase import MultiPhasePlanner
-from paperlib.policy.export import NumpyPolicy
-from paperlib.policy.stage import CHECKPOINT
-from paperlib.policy.train import load_checkpoint
+from paperlib.policy.export import load_policy
 
 
 def benchmark_params(P: Params) -> Params:
@@ -41,11 +39,6 @@ def benchmark_params(P: Params) -> Params:
 def plan_benchmark(P: Params, bench_dir: str | Path, progress: bool = True) -> GenerationResult:
     """Plan the held-out tasks with the dataset generator (Dask, shards, resume)."""
     return generate(benchmark_params(P), bench_dir, progress=progress)
-
-
-def load_policy(model_dir: str | Path) -> tuple[NumpyPolicy, dict[str, Any]]:
-    model, ck = load_checkpoint(Path(model_dir) / CHECKPOINT)
-    return NumpyPolicy(model), ck
 
 
 def sim_with_delay(sp: SimParams, delay_s: float) -> SimParams:

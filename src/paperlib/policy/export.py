@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from paperlib.policy.network import WNCNet
+
+#: File names inside the model directory.
+CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
 
 
 def export_torchscript(model: WNCNet, path: str | Path) -> None:
@@ -108,3 +112,18 @@ class OnnxPolicy(_Runtime):
 
     def _run(self, x: np.ndarray) -> np.ndarray:
         return self.session.run(None, {"x": x})[0]
+
+
+def load_policy(model: str | Path) -> tuple[NumpyPolicy, dict[str, Any]]:
+    """(NumpyPolicy, checkpoint) from a model directory (``wncnet.ckpt`` inside) or a ``.ckpt``.
+
+    The checkpoint's ``meta["delay_s"]`` is the observation delay the net was trained for.
+    """
+    from paperlib.policy.train import load_checkpoint
+
+    path = Path(model)
+    path = path / CHECKPOINT if path.is_dir() else path
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path} (train the net: dvc repro dagger)")
+    net, ck = load_checkpoint(path)
+    return NumpyPolicy(net), ck

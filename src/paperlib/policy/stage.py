@@ -18,6 +18,9 @@ from paperlib.dataset.pairs import OUT_COLS, in_cols
 from paperlib.dataset.store import read_dataset
 from paperlib.policy import passing, symmetry
 from paperlib.policy.export import (
+    CHECKPOINT,
+    ONNX,
+    TORCHSCRIPT,
     NumpyPolicy,
     OnnxPolicy,
     TorchPolicy,
@@ -28,8 +31,6 @@ from paperlib.policy.layout import input_names
 from paperlib.policy.network import NetConfig, WNCNet
 from paperlib.policy.train import TrainConfig, TrainResult, save_checkpoint, train
 
-#: File names inside the model directory.
-CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
 TRAIN_VAL = ("train.parquet", "val.parquet")  #: the pairs files of a dataset
 
 
