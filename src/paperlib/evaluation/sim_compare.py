@@ -99,7 +99,7 @@ def run_sim_compare(
         "n_tasks": len(ids),
         "n_planned_failed": P.sim_compare.n_tasks - len(ids),
         "terminal_hold": hp.enabled,
-        **_flight_summary(net, cpc_tf, cpc_err, r_wp1, hp.check_radius_m),
+        **flight_summary(net, cpc_tf, r_wp1, hp.check_radius_m),
         "cpc_tf_mean_all_s": float(cpc_tf.mean()),
         "cpc_tN_mean_s": float(np.mean([trajs[i].t_final for i in ids])),
         "cpc_wp1_err_mean_m": float(cpc_err.mean()),
@@ -115,7 +115,7 @@ def run_sim_compare(
     # hold is on, with the hold when it is off
     key, col = ("net_alone", "alone") if hp.enabled else ("with_hold", "hold")
     _, alt, _ = fly(hp.model_copy(update={"enabled": not hp.enabled}))
-    m[key] = _flight_summary(alt, cpc_tf, cpc_err, r_wp1, hp.check_radius_m)
+    m[key] = flight_summary(alt, cpc_tf, r_wp1, hp.check_radius_m)
     df[f"{col}_tf_s"] = alt.tf_s
     df[f"{col}_hover_err_m"] = alt.hover_err_m
     df[f"{col}_success"] = alt.success(r_wp1, hp.check_radius_m)
@@ -137,10 +137,11 @@ def run_sim_compare(
     return m
 
 
-def _flight_summary(
-    fm: FlightMetrics, cpc_tf: np.ndarray, cpc_err: np.ndarray, r_wp1: float, r_hover: float
+def flight_summary(
+    fm: FlightMetrics, cpc_tf: np.ndarray, r_wp1: float, r_hover: float
 ) -> dict[str, Any]:
-    """The sim_compare numbers of one batch of flights against the plans."""
+    """The sim_compare numbers of one batch of flights against the plans' t_f ``cpc_tf``
+    (s, read at the arrival ball); ``r_wp1``, ``r_hover``: the success radii, m."""
     arrived = np.isfinite(fm.tf_s)
     ratio = fm.tf_s / cpc_tf
     any_ = bool(arrived.any())
