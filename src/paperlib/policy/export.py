@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from paperlib.policy.network import WNCNet
+from paperlib.policy.train import load_checkpoint
 
 #: File names inside the model directory.
 CHECKPOINT, TORCHSCRIPT, ONNX = "wncnet.ckpt", "wncnet.pt", "wncnet.onnx"
@@ -119,8 +120,6 @@ def load_policy(model: str | Path) -> tuple[NumpyPolicy, dict[str, Any]]:
 
     The checkpoint's ``meta["delay_s"]`` is the observation delay the net was trained for.
     """
-    from paperlib.policy.train import load_checkpoint
-
     path = Path(model)
     path = path / CHECKPOINT if path.is_dir() else path
     if not path.is_file():
