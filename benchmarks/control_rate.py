@@ -29,7 +29,7 @@ import pandas as pd
 
 from paperlib import config
 from paperlib.config import SimParams
-from paperlib.dataset.tasks import sample_task
+from paperlib.dataset.tasks import sample_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import benchmark_params, flight_summary
 from paperlib.numerics import PINS, pins_apply
@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def held_out(P: config.Params, ids: np.ndarray) -> tuple[np.ndarray, ...]:
     """Start, wp1 and wp2 (each (B, 3)) of the ``sim_compare`` tasks ``ids``."""
     B = benchmark_params(P)
-    tasks = [sample_task(B.seed, int(i), B.box, B.dataset.min_leg_m) for i in ids]
+    tasks = sample_tasks(B.seed, ids, B.box, B.dataset.min_leg_m)
     starts = np.stack([t.start for t in tasks])
     return starts, *(np.stack([t.waypoints[k] for t in tasks]) for k in (0, 1))
 
