@@ -39,8 +39,7 @@ from paperlib.evaluation.multi_waypoint import fly_transition
 from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import flower_task
 from paperlib.minco import flatness, optimize
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]

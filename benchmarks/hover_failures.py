@@ -38,8 +38,7 @@ from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import optimize_time
 from paperlib.minco.flatness import thrust_vector
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,7 +29,7 @@ from pathlib import Path
 import torch
 import yaml
 
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT
 from planner import machine
 
 ROOT = Path(__file__).resolve().parents[1]

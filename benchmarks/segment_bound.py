@@ -53,8 +53,7 @@ from paperlib.planning import Task
 from paperlib.planning import transcription as tr
 from paperlib.planning.multiphase import finish
 from paperlib.planning.trajectory import Trajectory
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 from track_legs import TASKS
 

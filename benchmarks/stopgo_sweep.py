@@ -28,8 +28,7 @@ from paperlib import config, quad, sim
 from paperlib.control.transition import StopAndGoController
 from paperlib.evaluation.multi_waypoint import fly, track_metrics, with_hold
 from paperlib.evaluation.sim_compare import sim_with_delay
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 from track_legs import TASKS
 

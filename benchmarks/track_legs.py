@@ -32,8 +32,7 @@ from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import flower_task, track7_task
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]

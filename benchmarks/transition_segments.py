@@ -41,8 +41,7 @@ from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import Minco, flatness
 from paperlib.minco.optimize import Penalty, total_cost
 from paperlib.planning.multiphase import MultiPhasePlanner
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 from track_legs import TASKS
 

@@ -39,8 +39,7 @@ from paperlib.evaluation import multi_waypoint
 from paperlib.evaluation.multi_waypoint import fly_transition, run_flower
 from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import track7_task
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,8 +29,7 @@ from paperlib import config, quad
 from paperlib.dataset import read_dataset, trajectories
 from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
 from paperlib.evaluation.sim_compare import sim_with_delay
-from paperlib.policy.export import load_policy
-from paperlib.policy.stage import CHECKPOINT
+from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine
 
 ROOT = Path(__file__).resolve().parents[1]
