@@ -19,6 +19,7 @@ from paperlib.planning import Task, Trajectory
 from paperlib.planning.multiphase import MultiPhasePlanner
 from paperlib.policy import network_input
 from paperlib.policy.network import NetConfig
+from paperlib.policy.stage import switch_radius
 from paperlib.policy.train import TrainConfig, train
 from paperlib.sim import SimResult
 
@@ -36,9 +37,11 @@ def optimal() -> Trajectory:
 
 
 def _visit_on(traj: Trajectory, k0: int) -> Visit:
-    x0 = traj.at(np.array([k0 * DT]), VEH)[0][0]
+    """The plan's state at control instant ``k0``, with its approach to wp1 so far."""
+    xs = traj.at(np.arange(k0 + 1) * DT, VEH)[0]
     w1, w2 = traj.task.waypoints
-    return Visit(0, k0 * DT, x0, w1, w2, passed=k0 * DT > traj.wp_times[0])
+    closest = float(np.linalg.norm(xs[:, quad.P] - w1, axis=1).min())
+    return Visit(0, k0 * DT, xs[-1], w1, w2, k0 * DT > traj.wp_times[0], closest_m=closest)
 
 
 def test_relabelled_optimal_state_gives_the_optimal_pairs(optimal: Trajectory) -> None:
@@ -81,7 +84,11 @@ def test_a_state_after_wp1_is_planned_to_the_hover_alone(optimal: Trajectory) ->
     remaining = optimal.t_final - visit.t_s
     assert log["t_final_s"].iloc[0] == pytest.approx(remaining, rel=0.03)
     ref = network_input(visit.x, np.array(0.0), visit.wp1, visit.wp2)
-    np.testing.assert_allclose(xi[0, :3], ref[:3], atol=1e-6)  # input: wp1, not wp2
+    assert P.train.switch_after_pass and visit.closest_m <= switch_radius(P)
+    np.testing.assert_allclose(xi[0, :3], ref[3:6], atol=1e-6)  # the switch: wp2 first
+    Pp = P.model_copy(update={"train": P.train.model_copy(update={"switch_after_pass": False})})
+    xi_plain = relabel_visits(Pp, [visit])[0]
+    np.testing.assert_allclose(xi_plain[0, :3], ref[:3], atol=1e-6)  # without it: wp1
 
 
 def _straight_flight() -> tuple[SimResult, np.ndarray, np.ndarray]:

@@ -295,8 +295,17 @@ def test_end_to_end_udp_flight(tiny_net, tmp_path) -> None:
     assert s["waypoint_error_m"][0] < 0.5  # came near wp1
     assert 50 < s["loop_rate_hz"] < 120  # loose sanity bound only
     assert 0.02 < s["latency_mean_s"] < 0.08  # the SITL's 30 ms FIFO, seen through TIMESYNC
-    # the one-flight net passes wp1 but rarely holds wp2: either it completes or a failsafe lands
-    assert out.reason is EndReason.COMPLETED or (out.reason.failsafe and sitl.mode == "land")
+    # the one-flight net passes wp1 but rarely holds wp2: either it completes or a failsafe
+    # the net can cause lands it; a link or engagement failsafe would be a deploy bug
+    net_caused = (
+        EndReason.GEOFENCE,
+        EndReason.BAD_STATE,
+        EndReason.MISSION_TIMEOUT,
+        EndReason.CONTROLLER_ERROR,
+    )
+    assert out.reason is EndReason.COMPLETED or (
+        out.reason in net_caused and sitl.mode == "land"
+    ), out.reason
 
 
 def test_noise_foreign_system_loss_and_odometry(tiny_net) -> None:

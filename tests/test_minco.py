@@ -281,7 +281,7 @@ def test_flatness_rejects_unequal_horizontal_drag() -> None:
 
 
 # ------------------------------------------------------------------------- optimisation
-def test_transition_segment_optimises_fast_and_within_limits() -> None:
+def test_transition_segment_optimises_within_limits() -> None:
     """A 3-piece transition from a moving state through two waypoints to a moving state."""
     head = np.array([[0.0, 0, 1], [3, 0, 0], [0, 0, 0]])
     tail = np.array([[2.0, 2, 1], [0, 3, 0], [0, 0, 0]])

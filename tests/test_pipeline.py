@@ -155,7 +155,6 @@ def tiny_run(tmp_path_factory) -> Path:
 def test_stage_outputs(tiny_run: Path, stage: str, keys: list[str]) -> None:
     m = json.loads((tiny_run / "results" / "metrics" / f"{stage}.json").read_text())
     assert set(keys) <= set(m), set(keys) - set(m)
-    assert (tiny_run / "results" / "figures").glob("*.png")
 
 
 def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
@@ -174,7 +173,12 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     assert r0["train_pairs"] + r0["val_pairs"] == ds["n_pairs"] + r0["new_pairs"]
     assert max(v for k, v in dg.items() if k.startswith("export_max_abs_err")) < 1e-5
     sc = json.loads((res / "metrics" / "sim_compare.json").read_text())
-    assert sc["n_tasks"] <= 3 and 0 <= sc["success_rate"] <= 1
+    assert sc["n_tasks"] + sc["n_planned_failed"] == 3 and 0 <= sc["success_rate"] <= 1
+    # the planner's side, whatever the tiny net does: plans through wp1 within d_tol
+    assert 0 < sc["cpc_tf_mean_all_s"] < 4.0 and sc["cpc_wp1_err_mean_m"] <= 0.2 + 1e-4
+    dl = json.loads((res / "metrics" / "delay_sweep.json").read_text())
+    assert dl["delays_s"] == [0.0, 0.03] and len(dl["net_tf_s"]) == len(dl["net_wp1_err_m"]) == 2
+    assert dl["trained_delay_s"] == 0.03 and 0 < dl["cpc_tf_s"] < 4.0
     # the hold is off by default: the stage also flies the same tasks with it
     assert not sc["terminal_hold"] and 0 <= sc["with_hold"]["success_rate"] <= 1
     assert "ours, net + hold" in (res / "tables" / "sim_compare.md").read_text()

@@ -78,9 +78,11 @@ def test_fast_and_cpc_agree(mp: MultiPhasePlanner, fast: Trajectory) -> None:
     cpc = CPCPlanner(VEH, PP, D_TOL)
     warm = cpc.plan(TASK, warm_start=fast)
     assert warm.t_final == pytest.approx(fast.t_final, rel=0.01)
+    # cold, from the straight line: the relaxation homotopy reaches the same optimum
+    # (measured +0.04 %; a CPC solved directly may stop at a local optimum above it)
     cold = cpc.plan(TASK, strict=False)
-    if cold.ok:  # a cold CPC may stop at a local optimum, never below the optimum
-        assert cold.t_final >= fast.t_final * 0.99
+    assert cold.ok, cold.status
+    assert fast.t_final * 0.99 <= cold.t_final <= fast.t_final * 1.01
 
 
 def test_relaxed_cpc_keeps_the_warm_start_optimum() -> None:

@@ -224,9 +224,26 @@ def test_rotmat_orthonormal():
         R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-14
     )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-13)
-    # R maps the body z axis to the world image of the thrust direction: third column.
-    v = quad.quat_to_rotmat(q) @ np.array([0.0, 0.0, 1.0])
-    np.testing.assert_allclose(v, R[:, :, 2], atol=0)
+    # R v is the Hamilton product q (0, v) q* (body to world), written out here
+    v = rng.normal(size=(1000, 3))
+
+    def hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        w1, x1, y1, z1 = a.T
+        w2, x2, y2, z2 = b.T
+        return np.stack(
+            [
+                w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            ],
+            axis=1,
+        )
+
+    qv = np.column_stack([np.zeros(1000), v])
+    rotated = hamilton(hamilton(q, qv), q * [1, -1, -1, -1])
+    np.testing.assert_allclose(rotated[:, 0], 0.0, atol=1e-14)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", R, v), rotated[:, 1:], atol=1e-13)
 
 
 def test_wrap_angle_range():

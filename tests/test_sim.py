@@ -60,7 +60,7 @@ def test_hover_stays_put(thrust_tau_s):
     assert res.cmd.shape == (2, K, 4) and res.obs.shape == (2, K, 14)
     np.testing.assert_array_equal(res.positions, res.x[..., :3])
     assert np.abs(res.positions - x0[:, None, :3]).max() < 1e-3
-    assert np.abs(res.x[..., 3:]).max() < 1e-6 + np.abs(x0[:, None, 3:]).max()
+    assert np.abs(res.x[..., quad.V]).max() < 1e-6 and np.abs(res.x[..., quad.W]).max() < 1e-6
     np.testing.assert_allclose(res.x[..., quad.Q], np.broadcast_to(x0[:, None, 6:10], (2, K, 4)))
     np.testing.assert_allclose(res.thrust, VEH.hover_thrust_N)
 

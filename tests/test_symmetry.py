@@ -56,7 +56,7 @@ def test_the_group_is_d4() -> None:
 def test_each_element_maps_flights_onto_flights(k: int) -> None:
     M = GROUP[k]
     xs, us = _flight()
-    assert np.abs(xs[-1, quad.W]).max() > 0.5  # the flight rotates on every axis
+    assert np.abs(xs[:, quad.W]).max(axis=0).min() > 0.2  # it rotates about every axis
     ys = [transform_state(xs[0], M)]
     for u in us:  # fly the image of the inputs from the image of the start
         u2 = np.concatenate([u[:1], np.linalg.det(M) * M @ u[1:]])
