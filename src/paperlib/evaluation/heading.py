@@ -415,6 +415,16 @@ def _fly_batch(
     return net, e1, e2, ok, rollout_s, summary
 
 
+def heading_arrows(x: np.ndarray, length: float) -> np.ndarray:
+    """Arrows (3, n) along the heading of states (n, 13): horizontal, at the yaw psi.
+
+    The body x axis also tilts with the pitch, which on a 3-D plot whose z axis is
+    stretched hides the heading; the heading is its direction in the horizontal plane.
+    """
+    psi = quad.quat_yaw(x[:, quad.Q])
+    return length * np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)])
+
+
 def _figure(pr: sim.SimResult, traj: Trajectory, task: Task, veh: quad.Vehicle):
     """Paper Fig. exp5: 3-D paths with heading arrows, and the yaw curves."""
     ts, xs, _ = traj.resample(0.01, veh)
@@ -423,13 +433,14 @@ def _figure(pr: sim.SimResult, traj: Trajectory, task: Task, veh: quad.Vehicle):
     for name, t, x, style in (("WN&CNet", pr.t, pr.x[0], "-"), ("planner", ts, xs, "--")):
         line = ax.plot(*x[:, :3].T, ls=style, lw=1.2, label=name)[0]
         k = np.searchsorted(t, np.arange(0, t[-1], 0.15))
-        R = quad.quat_to_rotmat(x[k][:, quad.Q])
-        ax.quiver(*x[k, :3].T, *(0.35 * R[:, :, 0]).T, color=line.get_color(), lw=0.8)
+        ax.quiver(*x[k, :3].T, *heading_arrows(x[k], 0.35), color=line.get_color(), lw=0.8)
     ax.scatter(*task.waypoints.T, color="k", s=15)
+    span = np.ptp(np.concatenate([pr.x[0, :, :3], xs[:, :3]]), axis=0)
+    ax.set_box_aspect((span[0], span[1], max(span[2], 0.3 * span[:2].max())))  # x, y to scale
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title("arrows: body x axis (heading)")
+    ax.set_title("arrows: heading (yaw), every 0.15 s")
     ax.legend()
     ax2 = fig.add_subplot(1, 2, 2)
     ax2.plot(pr.t, np.degrees(quad.quat_yaw(pr.x[0, :, quad.Q])), label="WN&CNet")
