@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,6 +110,7 @@ def fly_two_waypoint(
     headings: np.ndarray | None = None,
     hold: HoldParams | None = None,
     tracking: TrackingParams | None = None,
+    controller: Callable[..., WNCNetController] = WNCNetController,
 ) -> tuple[sim.SimResult, FlightMetrics, WNCNetController | TerminalHold]:
     """Fly a batch of two-waypoint tasks from hover with the WN&CNet controller.
 
@@ -117,12 +119,14 @@ def fly_two_waypoint(
     measured over those ``settle_s``. ``headings`` (B, 2) or (2,), rad, are the desired
     headings for a net of the heading layout. With ``hold`` enabled (and ``tracking``
     given) the net is wrapped in :class:`~paperlib.control.hold.TerminalHold` (which
-    turns to the final desired heading, given ``headings``).
+    turns to the final desired heading, given ``headings``). ``controller``: called as
+    ``WNCNetController(policy, veh, wp1, wp2, headings=headings)`` is (a variant of it,
+    such as :class:`~paperlib.control.aim.AimedWNCNetController`).
     """
     starts = np.atleast_2d(starts)
     x0 = np.stack([quad.hover_state(p) for p in starts])
     ctrl: WNCNetController | TerminalHold
-    ctrl = WNCNetController(policy, veh, wp1, wp2, headings=headings)
+    ctrl = controller(policy, veh, wp1, wp2, headings=headings)
     if hold is not None and hold.enabled:
         if tracking is None:
             raise ValueError("the terminal hold needs the tracking parameters")
