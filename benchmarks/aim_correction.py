@@ -8,7 +8,9 @@ plainly (which must give the stage's own flights: checked against
 needed), then with each aim setting. Reports the stage's numbers (``flight_summary``),
 the first approaches to wp1 and the loops (``wp1_loops.py``'s definitions), the wall time
 of each batch, and the controller's time per tick for one vehicle near wp1 (the deploy
-loop's case; its period is 10 ms). Writes ``results/metrics/aim_correction.json``.
+loop's case; its period is 10 ms). Runs under the kernel's numerical pins, as the stage
+does (``paperlib.numerics``; it restarts itself with them). Writes
+``results/metrics/aim_correction.json``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import sys
 import time
 from functools import partial
 from pathlib import Path
@@ -23,12 +27,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from control_rate import held_out
 from paperlib import config, quad
 from paperlib.control.aim import AimedWNCNetController, AimParams
 from paperlib.control.wncnet import WNCNetController
-from paperlib.dataset.tasks import sample_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.evaluation.sim_compare import benchmark_params, flight_summary, sim_with_delay
+from paperlib.evaluation.sim_compare import flight_summary, sim_with_delay
+from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine
 from wp1_loops import first_approach
@@ -38,12 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(P: config.Params, model: Path, stage_tasks: pd.DataFrame, aim: AimParams | None) -> dict:
     """The held-out flights with ``aim`` (None: the plain controller) and their numbers."""
-    B = benchmark_params(P)
     ids = stage_tasks["task"].to_numpy()
-    tasks = sample_tasks(B.seed, ids, B.box, B.dataset.min_leg_m)
-    starts = np.stack([t.start for t in tasks])
-    wp1 = np.stack([t.waypoints[0] for t in tasks])
-    wp2 = np.stack([t.waypoints[1] for t in tasks])
+    starts, wp1, wp2 = held_out(P, ids)
     policy, ck = load_policy(model)
     sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
     veh = P.vehicle.to_vehicle()
@@ -114,6 +115,8 @@ def main() -> None:
     ap.add_argument("--aim", nargs="*", default=["1.0,0.5"], help="GAIN,HORIZON_S settings")
     ap.add_argument("--out", default=str(ROOT / "results/metrics/aim_correction.json"))
     a = ap.parse_args()
+    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
     P = config.load(a.params)
     model = Path(a.model)
     stage_tasks = pd.read_csv(a.tasks).iloc[: a.n]
@@ -125,6 +128,7 @@ def main() -> None:
             {**run(P, model, stage_tasks, aim), "tick_us_one_vehicle": tick_us(P, model, aim)}
             for aim in aims
         ],
+        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
         "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
         "machine": machine(),
     }
