@@ -21,6 +21,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -29,12 +30,14 @@ import pandas as pd
 
 from control_rate import held_out
 from paperlib import config, quad
+from paperlib.config import SimParams
 from paperlib.control.aim import AimedWNCNetController, AimParams
 from paperlib.control.wncnet import WNCNetController
-from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.evaluation.sim_compare import flight_summary, sim_with_delay
+from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint
+from paperlib.evaluation.sim_compare import flight_summary
 from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
+from paperlib.sim import SimResult
 from planner import machine
 from wp1_loops import first_approach
 
@@ -43,14 +46,32 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(P: config.Params, model: Path, stage_tasks: pd.DataFrame, aim: AimParams | None) -> dict:
     """The held-out flights with ``aim`` (None: the plain controller) and their numbers."""
+
+    def controller(sp: SimParams) -> Callable[..., WNCNetController]:
+        if aim is None:
+            return WNCNetController
+        return partial(AimedWNCNetController, aim=aim, sim_params=sp)
+
+    out, _, _ = fly_held_out(P, model, stage_tasks, controller)
+    return {"aim": None if aim is None else aim.__dict__, **out}
+
+
+def fly_held_out(
+    P: config.Params,
+    model: Path,
+    stage_tasks: pd.DataFrame,
+    controller: Callable[[SimParams], Callable[..., WNCNetController]],
+) -> tuple[dict, SimResult, FlightMetrics]:
+    """Fly ``stage_tasks`` with the controller class ``controller(sim_params)`` gives:
+    the stage's numbers, the first approaches and loops, the wall time (and, for the
+    plain controller, the largest t_f difference to the stage's own flights); the flights
+    and their metrics."""
     ids = stage_tasks["task"].to_numpy()
     starts, wp1, wp2 = held_out(P, ids)
     policy, ck = load_policy(model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     veh = P.vehicle.to_vehicle()
-    controller = (
-        WNCNetController if aim is None else partial(AimedWNCNetController, aim=aim, sim_params=sp)
-    )
+    ctrl = controller(sp)
     t0 = time.perf_counter()
     res, fm, _ = fly_two_waypoint(
         policy,
@@ -61,7 +82,7 @@ def run(P: config.Params, model: Path, stage_tasks: pd.DataFrame, aim: AimParams
         sp,
         P.sim_compare.t_max_s,
         P.hold.check_s,
-        controller=controller,
+        controller=ctrl,
     )
     wall = time.perf_counter() - t0
     cpc_tf = stage_tasks["cpc_tf_s"].to_numpy()
@@ -74,24 +95,23 @@ def run(P: config.Params, model: Path, stage_tasks: pd.DataFrame, aim: AimParams
     )
     miss = first > P.train.pass_radius_m
     out = {
-        "aim": None if aim is None else aim.__dict__,
         **flight_summary(fm, cpc_tf, r, P.hold.check_radius_m),
         "first_approach_m_median": float(np.median(first)),
         "first_approach_miss_rate": float(miss.mean()),
         "loop_rate": float((miss & (fm.wp1_err_m < first - 0.02)).mean()),
         "rollout_wall_s": wall,
     }
-    if aim is None:
+    if ctrl is WNCNetController:
         out["max_abs_diff_to_stage_net_tf_s"] = float(
             np.nanmax(np.abs(fm.tf_s - stage_tasks["net_tf_s"].to_numpy()))
         )
-    return out
+    return out, res, fm
 
 
 def tick_us(P: config.Params, model: Path, aim: AimParams, n: int = 50) -> float:
     """Median time of one call of the aimed controller for one vehicle 1 m before wp1, us."""
     policy, ck = load_policy(model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     veh = P.vehicle.to_vehicle()
     wp1, wp2 = np.array([2.0, 0.0, 1.5]), np.array([0.0, 2.0, 1.5])
     x = quad.hover_state([1.0, 0.0, 1.5])

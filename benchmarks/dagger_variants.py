@@ -40,7 +40,7 @@ from paperlib.dagger import relabel as rl
 from paperlib.dagger.stage import _tasks, fly, plan_visits
 from paperlib.dataset.tasks import split_tasks
 from paperlib.evaluation.multi_waypoint import fly_transition
-from paperlib.evaluation.sim_compare import run_sim_compare, sim_with_delay
+from paperlib.evaluation.sim_compare import run_sim_compare
 from paperlib.evaluation.tracks import track7_task
 from paperlib.policy.export import load_policy
 from paperlib.policy.passing import passed_along
@@ -113,7 +113,7 @@ def evaluate(P: config.Params, bench: Path, model_dir: Path) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         m = run_sim_compare(P, bench, model_dir, tmp)
     policy, ck = load_policy(model_dir)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     f, _ = fly_transition(policy, track7_task(), P, sp, P.multi_waypoint.t_max_s)
     return {
         "with_hold": {k: (m if m["terminal_hold"] else m["with_hold"])[k] for k in KEYS},

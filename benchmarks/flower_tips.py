@@ -36,7 +36,6 @@ import numpy as np
 from paperlib import config
 from paperlib.control.transition import guess_durations, segment_params
 from paperlib.evaluation.multi_waypoint import fly_transition
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import flower_task
 from paperlib.minco import flatness, optimize
 from paperlib.policy.export import CHECKPOINT, load_policy
@@ -102,7 +101,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     task = flower_task()
     flight, tc = fly_transition(policy, task, P, sp, P.multi_waypoint.flower_t_max_s)
     base = segment_params(P.minco, P.transition).model_copy(update={"backend": "numpy"})

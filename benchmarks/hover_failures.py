@@ -35,7 +35,6 @@ from paperlib.control import hold as hold_mod
 from paperlib.control.tracking import acceleration
 from paperlib.dataset.store import read_dataset, trajectories
 from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import optimize_time
 from paperlib.minco.flatness import thrust_vector
 from paperlib.policy.export import CHECKPOINT, load_policy
@@ -61,7 +60,7 @@ def main() -> None:
         raise SystemExit("hold.enabled is false: there is no hand-over to study")
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     trajs = trajectories(read_dataset(a.bench))
     ids = sorted(trajs)[: a.n]
     S = np.array([trajs[i].task.start for i in ids])

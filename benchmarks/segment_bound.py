@@ -47,7 +47,6 @@ from paperlib.config import PlannerParams
 from paperlib.control.tracking import TrackingController, TrajectoryReference
 from paperlib.control.transition import TransitionController
 from paperlib.evaluation.multi_waypoint import fly, track_metrics, with_hold
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import Minco, flatness
 from paperlib.planning import Task
 from paperlib.planning import transcription as tr
@@ -193,7 +192,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     task = TASKS[a.task]()
     mw = P.multi_waypoint
     t_max = mw.flower_t_max_s if a.task == "flower" else mw.t_max_s

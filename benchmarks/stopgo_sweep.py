@@ -27,7 +27,6 @@ import numpy as np
 from paperlib import config, quad, sim
 from paperlib.control.transition import StopAndGoController
 from paperlib.evaluation.multi_waypoint import fly, track_metrics, with_hold
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
 from track_legs import TASKS
@@ -55,7 +54,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     mw = P.multi_waypoint
     rows = []
     for name, (switch, pass_) in itertools.product(TASKS, itertools.product(a.switch, a.pass_)):

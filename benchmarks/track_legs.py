@@ -28,7 +28,6 @@ import numpy as np
 from paperlib import config, quad
 from paperlib.control.transition import TransitionController
 from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import flower_task, track7_task
 from paperlib.planning import Task
 from paperlib.planning.multiphase import MultiPhasePlanner
@@ -67,7 +66,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     planner = MultiPhasePlanner(veh, P.planner, P.d_tol_m)
     task = TASKS[a.task]()
     tc = TransitionController(

@@ -37,7 +37,6 @@ from paperlib import config, quad
 from paperlib.control.transition import segment_params
 from paperlib.evaluation.metrics import planned_metrics
 from paperlib.evaluation.multi_waypoint import fly_transition
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.minco import Minco, flatness
 from paperlib.minco.optimize import Penalty, total_cost
 from paperlib.planning.multiphase import MultiPhasePlanner
@@ -122,7 +121,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     task = TASKS[a.task]()
     plan = MultiPhasePlanner(veh, P.planner, P.d_tol_m).plan(task, strict=False)
     ts = np.arange(0.0, plan.t_final + 1e-9, 0.002)

@@ -37,7 +37,6 @@ from paperlib import config, quad
 from paperlib.control.transition import TransitionController
 from paperlib.evaluation import multi_waypoint
 from paperlib.evaluation.multi_waypoint import fly_transition, run_flower
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import track7_task
 from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine, shown
@@ -80,7 +79,7 @@ def main() -> None:
     a = ap.parse_args()
     P = config.load(a.params)
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     mw, tp0 = P.multi_waypoint, P.transition
     task = track7_task()
     rows = []

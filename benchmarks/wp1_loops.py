@@ -1,18 +1,21 @@
 """Loops back to wp1: held-out flights whose first approach misses the pass radius.
 
-    python benchmarks/wp1_loops.py [--model models] [--bench data/sim_compare]   # ~1 min
+    python benchmarks/wp1_loops.py [--model models]   # ~1 min
 
 With ``train.switch_after_pass`` the net's first target is wp2 only once wp1 counts as
 passed (closest approach within ``train.pass_radius_m``). A flight whose first approach
 misses that radius keeps wp1 as its target and, DAgger having taught it to, turns back
 for a second pass: it may still succeed, late. This flies the ``sim_compare`` tasks
-(planned under ``--bench`` by the stage) with the net alone, as the stage does, and
-splits them by their first approach to wp1 (the first local minimum of the distance
-below 1.5 m): how many miss the radius, how many of those come back closer, and the
-t_f ratio (the stage's: mean net t_f over mean planned t_f, arrived flights) and success
-with and without those loops. ``--online-radius`` flies the same
-net again with the controller's pass radius widened (``pass_radius_m`` of the policy, the
-net's training unchanged): a first approach within it no longer loops. Writes
+(drawn again from the stage's seed, their planned t_f read from the committed
+``results/tables/sim_compare_tasks.csv``, so no plan is needed) with the net alone, as
+the stage does, under the kernel's numerical pins (it restarts itself with them: the
+plain run gives the stage's flights to the last digit), and splits them by their first
+approach to wp1 (the first local minimum of the distance below 1.5 m): how many miss the
+radius, how many of those come back closer, and the t_f ratio (the stage's: mean net t_f
+over mean planned t_f, arrived flights) and success with and without those loops.
+``--online-radius`` flies the same net again with the controller's pass radius widened
+(``pass_radius_m`` of the policy, the net's training unchanged): a first approach within
+it no longer loops. Writes
 ``results/metrics/wp1_loops.json``.
 """
 
@@ -21,14 +24,17 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from control_rate import held_out
 from paperlib import config, quad
-from paperlib.dataset import read_dataset, trajectories
-from paperlib.evaluation.metrics import fly_two_waypoint, planned_metrics
-from paperlib.evaluation.sim_compare import sim_with_delay
+from paperlib.evaluation.metrics import fly_two_waypoint
+from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
 from planner import machine
 
@@ -44,24 +50,25 @@ def first_approach(d1: np.ndarray) -> int:
 
 
 def loop_stats(
-    P: config.Params, bench: Path, model_dir: Path, online_radius_m: float | None = None
+    P: config.Params,
+    stage_tasks: pd.DataFrame,
+    model_dir: Path,
+    online_radius_m: float | None = None,
 ) -> dict:
-    """First-approach misses and loops of the net alone on the planned held-out tasks;
-    ``online_radius_m``: the controller's pass radius (None: the net's own)."""
-    trajs = trajectories(read_dataset(bench))
-    ids = sorted(trajs)
+    """First-approach misses and loops of the net alone on the stage's held-out tasks
+    (``stage_tasks``: its table); ``online_radius_m``: the controller's pass radius
+    (None: the net's own)."""
+    ids = stage_tasks["task"].to_numpy()
     policy, ck = load_policy(model_dir)
     if online_radius_m is not None:
         policy.pass_radius_m = online_radius_m
-    starts = np.stack([trajs[i].task.start for i in ids])
-    wp1 = np.stack([trajs[i].task.waypoints[0] for i in ids])
-    wp2 = np.stack([trajs[i].task.waypoints[1] for i in ids])
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    starts, wp1, wp2 = held_out(P, ids)
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     veh = P.vehicle.to_vehicle()
     res, fm, _ = fly_two_waypoint(
         policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s, settle_s=P.hold.check_s
     )
-    cpc_tf = np.array([planned_metrics(trajs[i], veh, sp.arrival_radius_m).tf_s[0] for i in ids])
+    cpc_tf = stage_tasks["cpc_tf_s"].to_numpy()
     r = P.sim_compare.success_wp1_radius_m
     first = np.empty(len(ids))
     for b in range(len(ids)):
@@ -78,7 +85,7 @@ def loop_stats(
         return float(fm.tf_s[sel].mean() / cpc_tf[sel].mean()) if sel.any() else float("nan")
 
     excess = np.nan_to_num(fm.tf_s - cpc_tf)
-    return {
+    out = {
         "n_tasks": len(ids),
         "first_approach_m_median": float(np.median(first)),
         "first_approach_m_p95": float(np.percentile(first, 95)),
@@ -96,21 +103,29 @@ def loop_stats(
         "controller_pass_radius_m": policy.pass_radius_m,
         "model_sha256": hashlib.sha256((model_dir / CHECKPOINT).read_bytes()).hexdigest(),
     }
+    if online_radius_m is None:  # the stage's flights, if ``model_dir`` is its net
+        out["max_abs_diff_to_stage_net_tf_s"] = float(
+            np.nanmax(np.abs(fm.tf_s - stage_tasks["net_tf_s"].to_numpy()))
+        )
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models"))
-    ap.add_argument("--bench", default=str(ROOT / "data/sim_compare"), help="planned tasks")
+    ap.add_argument("--tasks", default=str(ROOT / "results/tables/sim_compare_tasks.csv"))
     ap.add_argument("--params", default=str(ROOT / "params.yaml"))
     ap.add_argument("--online-radius", type=float, nargs="*", default=[0.5, 0.75, 1.0])
     ap.add_argument("--out", default=str(ROOT / "results/metrics/wp1_loops.json"))
     a = ap.parse_args()
+    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
     P = config.load(a.params)
-    bench, model = Path(a.bench), Path(a.model)
+    tasks, model = pd.read_csv(a.tasks), Path(a.model)
     out = {
-        **loop_stats(P, bench, model),
-        "online_radius": [loop_stats(P, bench, model, r) for r in a.online_radius],
+        **loop_stats(P, tasks, model),
+        "online_radius": [loop_stats(P, tasks, model, r) for r in a.online_radius],
+        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
         "machine": machine(),
     }
     Path(a.out).write_text(json.dumps(out, indent=2) + "\n")

@@ -21,7 +21,6 @@ import numpy as np
 from paperlib import config, quad, sim
 from paperlib.control.wncnet import WNCNetController
 from paperlib.dataset.store import read_dataset, trajectories
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.policy.export import load_policy
 from planner import machine, shown
 
@@ -46,7 +45,7 @@ def main() -> None:
     P = config.load(a.params)
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     radius = P.sim_compare.success_wp1_radius_m
     trajs = trajectories(read_dataset(a.bench))
     ids = sorted(trajs)[: a.n]

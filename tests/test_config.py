@@ -144,3 +144,12 @@ def test_params_are_frozen():
     p = config.load(PARAMS)
     with pytest.raises(Exception, match="frozen"):
         p.sim.dt_s = 0.001  # type: ignore[misc]
+
+
+def test_sim_with_delay_changes_the_delay_only_and_validates_it():
+    sp = config.load(PARAMS).sim
+    other = sp.with_delay(0.05)
+    assert other.delay_s == 0.05 and sp.delay_s == 0.03
+    assert other.model_dump() == {**sp.model_dump(), "delay_s": 0.05}
+    with pytest.raises(ValueError, match=r"delay_s \(0\.031\) must be a whole multiple"):
+        sp.with_delay(0.031)

@@ -743,11 +743,10 @@ def test_track7_with_the_trained_net() -> None:
     issues 6 and 8)."""
     from paperlib.deploy.settings import PAPER_FENCE_MIN_M
     from paperlib.evaluation.multi_waypoint import fly_transition
-    from paperlib.evaluation.sim_compare import sim_with_delay
     from paperlib.evaluation.tracks import track7_task
 
     policy = load_net(ROOT / "models")
-    ref, _ = fly_transition(policy, track7_task(), P, sim_with_delay(P.sim, 0.03), 20.0)
+    ref, _ = fly_transition(policy, track7_task(), P, P.sim.with_delay(0.03), 20.0)
     assert np.isfinite(ref.tf_s)
     fence = {
         "geofence_min_m": tuple(np.minimum(PAPER_FENCE_MIN_M, ref.x[:, :3].min(0) - 0.3)),

@@ -96,6 +96,10 @@ class SimParams(_Section):
                 raise ValueError(f"{name} ({val}) must be a whole multiple of dt_s ({self.dt_s})")
         return self
 
+    def with_delay(self, delay_s: float) -> SimParams:
+        """These settings with another observation delay, validated (a multiple of dt_s)."""
+        return SimParams.model_validate({**self.model_dump(), "delay_s": delay_s})
+
 
 class PlannerParams(_Section):
     """Time-optimal planner (paper Sec. II-B; Foehn et al. 2021)."""

@@ -37,7 +37,6 @@ from paperlib.dataset.generate import fingerprint, open_client, run_tasks
 from paperlib.dataset.headings import with_headings
 from paperlib.dataset.tasks import sample_task, split_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.policy import N_IN, N_OUT
 from paperlib.policy.export import NumpyPolicy
 from paperlib.policy.network import WNCNet
@@ -73,7 +72,7 @@ def fly(
     wp1 = np.stack([t.waypoints[0] for t in tasks])
     wp2 = np.stack([t.waypoints[1] for t in tasks])
     hd = np.stack([t.headings for t in tasks]) if heading else None
-    sp = sim_with_delay(P.sim, P.dataset.delay_s)
+    sp = P.sim.with_delay(P.dataset.delay_s)
     res, fm, _ = fly_two_waypoint(
         NumpyPolicy(model),
         starts,

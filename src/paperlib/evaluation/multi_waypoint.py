@@ -34,7 +34,6 @@ from paperlib.control.tracking import MincoReference, TrackingController, Trajec
 from paperlib.control.transition import StopAndGoController, TransitionController
 from paperlib.control.wncnet import Policy
 from paperlib.evaluation.metrics import planned_metrics
-from paperlib.evaluation.sim_compare import sim_with_delay
 from paperlib.evaluation.tracks import (
     MOVING_FLIGHTS,
     PAPER_TRACK7,
@@ -258,7 +257,7 @@ def _num(v: float) -> float | None:
 def run_multi_waypoint(P: Params, model_dir: str | Path, results_dir: str | Path) -> dict[str, Any]:
     """Run the stage; write metrics, tables and the figure under ``results_dir``."""
     policy, ck = load_policy(model_dir)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     pass_m = P.multi_waypoint.pass_check_m
     flights, m = run_track7(policy, P, sp)
     by = {f.method.split(" ")[0] + (" sg" if "stop" in f.method else ""): f for f in flights}

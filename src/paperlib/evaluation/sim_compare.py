@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from paperlib.config import HoldParams, Params, SimParams
+from paperlib.config import HoldParams, Params
 from paperlib.dataset import generate, read_dataset, trajectories
 from paperlib.dataset.generate import GenerationResult
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
@@ -41,11 +41,6 @@ def plan_benchmark(P: Params, bench_dir: str | Path, progress: bool = True) -> G
     return generate(benchmark_params(P), bench_dir, progress=progress)
 
 
-def sim_with_delay(sp: SimParams, delay_s: float) -> SimParams:
-    """``sp`` with another observation delay, validated (a multiple of the step)."""
-    return SimParams.model_validate({**sp.model_dump(), "delay_s": delay_s})
-
-
 def run_sim_compare(
     P: Params, bench_dir: str | Path, model_dir: str | Path, results_dir: str | Path
 ) -> dict[str, Any]:
@@ -54,7 +49,7 @@ def run_sim_compare(
     trajs = trajectories(read_dataset(bench_dir))
     ids = sorted(trajs)
     policy, ck = load_policy(model_dir)
-    sp = sim_with_delay(P.sim, ck["meta"]["delay_s"])
+    sp = P.sim.with_delay(ck["meta"]["delay_s"])
     starts = np.stack([trajs[i].task.start for i in ids])
     wp1 = np.stack([trajs[i].task.waypoints[0] for i in ids])
     wp2 = np.stack([trajs[i].task.waypoints[1] for i in ids])
@@ -222,7 +217,7 @@ def run_delay_sweep(P: Params, model_dir: str | Path, results_dir: str | Path) -
     policy, ck = load_policy(model_dir)
     rows, flights = [], []
     for d in P.delay_sweep.delays_s:
-        sp = sim_with_delay(P.sim, d)
+        sp = P.sim.with_delay(d)
         res, fm, _ = fly_two_waypoint(
             policy,
             task.start,
