@@ -124,6 +124,10 @@ hold:                           # terminal hover hold: the tracking controller t
   check_s: 1.0                  # hover held: stays within check_radius_m for this long after arrival, s
   check_radius_m: 0.3           # (every stage reports it, with and without the hold), m
   yaw_rate_share: 0.9           # turn to a desired final heading at this share of the yaw-rate bound (0.5: 27 of 191 heading flights ended > 10 deg off, README)
+  handover: radius              # radius: within radius_m (above); overshoot: where the net's own closed loop, predicted, would overshoot (README: Hover hold)
+  overshoot_m: 0.27             # overshoot: hand over where the predicted largest distance after the arrival exceeds this, m
+  predict_s: 0.8                # overshoot: the prediction's length, s
+  predict_every: 5              # overshoot: predict at every n-th control step (a prediction costs about 19 ms for one vehicle)
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s

@@ -30,8 +30,9 @@ import pandas as pd
 
 from control_rate import held_out
 from paperlib import config, quad
-from paperlib.config import SimParams
+from paperlib.config import HoldParams, SimParams
 from paperlib.control.aim import AimedWNCNetController, AimParams
+from paperlib.control.hold import TerminalHold
 from paperlib.control.wncnet import WNCNetController
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint
 from paperlib.evaluation.sim_compare import flight_summary
@@ -61,9 +62,11 @@ def fly_held_out(
     model: Path,
     stage_tasks: pd.DataFrame,
     controller: Callable[[SimParams], Callable[..., WNCNetController]],
+    hold: HoldParams | None = None,
 ) -> tuple[dict, SimResult, FlightMetrics]:
-    """Fly ``stage_tasks`` with the controller class ``controller(sim_params)`` gives:
-    the stage's numbers, the first approaches and loops, the wall time (and, for the
+    """Fly ``stage_tasks`` with the controller class ``controller(sim_params)`` gives
+    (wrapped in the terminal hold, given an enabled ``hold``): the stage's numbers, the
+    first approaches and loops, the wall time, the vehicles the hold took (and, for the
     plain controller, the largest t_f difference to the stage's own flights); the flights
     and their metrics."""
     ids = stage_tasks["task"].to_numpy()
@@ -73,7 +76,7 @@ def fly_held_out(
     veh = P.vehicle.to_vehicle()
     ctrl = controller(sp)
     t0 = time.perf_counter()
-    res, fm, _ = fly_two_waypoint(
+    res, fm, flown = fly_two_waypoint(
         policy,
         starts,
         wp1,
@@ -82,6 +85,8 @@ def fly_held_out(
         sp,
         P.sim_compare.t_max_s,
         P.hold.check_s,
+        hold=hold,
+        tracking=P.tracking,
         controller=ctrl,
     )
     wall = time.perf_counter() - t0
@@ -101,7 +106,9 @@ def fly_held_out(
         "loop_rate": float((miss & (fm.wp1_err_m < first - 0.02)).mean()),
         "rollout_wall_s": wall,
     }
-    if ctrl is WNCNetController:
+    if isinstance(flown, TerminalHold):
+        out["handed_over"] = int(flown.held.sum())
+    if ctrl is WNCNetController and not (hold is not None and hold.enabled):
         out["max_abs_diff_to_stage_net_tf_s"] = float(
             np.nanmax(np.abs(fm.tf_s - stage_tasks["net_tf_s"].to_numpy()))
         )

@@ -189,3 +189,80 @@ def test_hold_turns_to_a_goal_heading_within_the_yaw_rate_bound() -> None:
         TerminalHold(overshooter(), VEH, GOAL, GOAL, P.hold, P.tracking, 0.01, np.zeros(3))(
             0.0, np.concatenate([x0, [[1.9], [1.9]]], axis=1)
         )
+
+
+# ---- hold.handover: overshoot -------------------------------------------------------
+START, WP1, WP2 = np.array([0.0, 0.0, 1.0]), np.array([2.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0])
+OVERSHOOT = P.hold.model_copy(update={"enabled": True, "handover": "overshoot"})
+
+
+def underdamped(x: np.ndarray) -> np.ndarray:
+    """The stand-in net of ``test_transition`` with a quarter of its speed feedback: it
+    overshoots the hover point by more than the hover check allows."""
+    from test_transition import standin_policy
+
+    y = np.array(x, copy=True)
+    y[:, 6:9] *= 0.25
+    return standin_policy(y)
+
+
+def _fly(ctrl, t_max: float = 4.0):
+    res = sim.simulate(quad.hover_state(START), ctrl, VEH, SP, t_max)
+    fm = path_metrics(res.t, res.x, WP1, WP2, SP.arrival_radius_m, P.hold.check_s)
+    return res, fm
+
+
+def _overshoot_hold(policy) -> TerminalHold:
+    from paperlib.control.hold import net_overshoot
+    from paperlib.control.wncnet import WNCNetController
+
+    net = WNCNetController(policy, VEH, WP1, WP2)
+    predict = net_overshoot(policy, VEH, SP, OVERSHOOT.predict_s)
+    return TerminalHold(
+        net, VEH, WP2, WP1, OVERSHOOT, P.tracking, SP.control_period_s, overshoot=predict
+    )
+
+
+def test_overshoot_handover_holds_the_hover_a_net_loses() -> None:
+    from paperlib.control.wncnet import WNCNetController
+
+    _, alone = _fly(WNCNetController(underdamped, VEH, WP1, WP2))
+    assert alone.hover_err_m[0] > P.hold.check_radius_m + 0.1  # the net alone loses it
+    ctrl = _overshoot_hold(underdamped)
+    res, fm = _fly(ctrl)
+    assert ctrl.held[0] and ctrl.t_hold[0] < fm.tf_s[0]  # taken before the arrival
+    assert fm.hover_err_m[0] <= P.hold.check_radius_m
+    assert np.linalg.norm(res.x[0, -1, :3] - WP2) < 0.05
+
+
+def test_overshoot_handover_leaves_a_net_that_holds_alone() -> None:
+    from paperlib.control.wncnet import WNCNetController
+    from test_transition import standin_policy
+
+    res_alone, alone = _fly(WNCNetController(standin_policy, VEH, WP1, WP2))
+    assert alone.hover_err_m[0] <= P.hold.check_radius_m
+    ctrl = _overshoot_hold(standin_policy)
+    res, _ = _fly(ctrl)
+    assert not ctrl.held[0]
+    np.testing.assert_array_equal(res.cmd, res_alone.cmd)
+
+
+def test_the_predicted_overshoot_is_the_flown_one() -> None:
+    from paperlib.control.hold import net_overshoot
+    from paperlib.control.wncnet import WNCNetController
+
+    x = quad.hover_state(np.array([3.0, 0.0, 1.0]))
+    x[quad.V] = [3.0, 0.0, 0.0]
+    obs = np.r_[x, VEH.hover_thrust_N][None]
+    far = net_overshoot(underdamped, VEH, SP, 1.0)(obs, WP2[None], None)[0]
+    inner = WNCNetController(underdamped, VEH, WP2, WP2, pass_radius_m=None)
+    flown = sim.simulate(x, inner, VEH, SP, 1.0, thrust0=VEH.hover_thrust_N)
+    d = np.linalg.norm(flown.x[0, :, :3] - WP2, axis=1)
+    after = np.argmax(d < SP.arrival_radius_m)
+    assert far == pytest.approx(d[after:].max(), abs=1e-9) and far > 0.4
+    assert net_overshoot(underdamped, VEH, SP, 0.05)(obs, WP2[None], None)[0] == 0.0  # not there
+
+
+def test_overshoot_handover_without_a_predictor_is_refused() -> None:
+    with pytest.raises(ValueError, match="overshoot"):
+        TerminalHold(overshooter(), VEH, WP2, WP1, OVERSHOOT, P.tracking, SP.control_period_s)

@@ -245,6 +245,12 @@ class HoldParams(_Section):
     check_radius_m: PosFloat  #: ... within this distance, m
     #: peak yaw rate of the hold's turn to a desired final heading, share of the bound
     yaw_rate_share: Annotated[float, Field(gt=0, le=1), Strict()]
+    #: when to hand over: "radius" (the rule above) or "overshoot" (where the net's own
+    #: closed loop is predicted to overshoot the final waypoint by more than overshoot_m)
+    handover: Literal["radius", "overshoot"]
+    overshoot_m: PosFloat  #: "overshoot": largest predicted distance after the arrival, m
+    predict_s: PosFloat  #: "overshoot": prediction length, s
+    predict_every: Annotated[int, Field(ge=1), Strict()]  #: "overshoot": predict every n-th step
 
 
 class TransitionParams(_Section):

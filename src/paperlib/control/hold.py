@@ -15,15 +15,50 @@ hand-over state to rest at the goal. The heading stays the one it had at the han
 or, given a goal ``heading`` (a task with a desired final heading, paper Sec. III-E),
 turns to it along a quintic smoothstep whose peak yaw rate is ``yaw_rate_share`` of the
 vehicle's bound (:func:`heading_duration`).
+
+With ``hold.handover: overshoot`` the hand-over rule is another: the hold takes only the
+vehicles that would lose the hover. Past the waypoint before the goal (the inner
+controller's own pass switch where it has one), every ``predict_every``-th step predicts
+the net's own closed loop ``predict_s`` ahead from the observation (:func:`net_overshoot`)
+and hands over where, after entering the arrival ball, it would get farther than
+``overshoot_m`` from the goal (README: Hover hold).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from paperlib import quad, sim
-from paperlib.config import HoldParams, TrackingParams
+from paperlib.config import HoldParams, SimParams, TrackingParams
 from paperlib.control.tracking import RefSample, TrackingController, acceleration
+from paperlib.control.wncnet import Policy, WNCNetController
+
+#: (obs (n, 14), goals (n, 3), final headings (n,) or None) -> (n,) the largest distance
+#: to the goal after entering the arrival ball, predicted (0: not arriving in the horizon)
+Overshoot = Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]
+
+
+def net_overshoot(
+    policy: Policy, vehicle: quad.Vehicle, sim_params: SimParams, horizon_s: float
+) -> Overshoot:
+    """The :data:`Overshoot` predictor of a net: its closed loop with both targets at the
+    goal (after the pass), simulated ``horizon_s`` ahead from the (delayed) observation
+    with the simulator the net flies (:func:`paperlib.sim.simulate`)."""
+
+    def predict(obs: np.ndarray, goal: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
+        hd = None if heading is None else np.stack([heading, heading], axis=1)
+        inner = WNCNetController(policy, vehicle, goal, goal, headings=hd, pass_radius_m=None)
+        r = sim.simulate(
+            obs[:, : quad.NX], inner, vehicle, sim_params, horizon_s, thrust0=obs[:, quad.NX]
+        )
+        d = np.linalg.norm(r.x[:, :, quad.P] - goal[:, None], axis=-1)
+        inside = d < sim_params.arrival_radius_m
+        after = np.arange(d.shape[1])[None] >= np.argmax(inside, axis=1)[:, None]
+        return np.where(inside.any(axis=1), np.where(after, d, 0.0).max(axis=1), 0.0)
+
+    return predict
 
 
 def stop_polynomial(head: np.ndarray, goal: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -153,6 +188,8 @@ class TerminalHold:
     control_period_s : controller period, s.
     heading : (), or (B,) heading to turn to in the hold, rad (None: keep the heading
         of the hand-over).
+    overshoot : the predictor of ``hold.handover: overshoot`` (:func:`net_overshoot`);
+        required by that rule, unused by the other.
 
     Attributes
     ----------
@@ -171,8 +208,12 @@ class TerminalHold:
         tracking: TrackingParams,
         control_period_s: float,
         heading: np.ndarray | float | None = None,
+        overshoot: Overshoot | None = None,
     ) -> None:
-        self.inner, self.veh, self.hp = inner, vehicle, hold
+        if hold.handover == "overshoot" and overshoot is None:
+            raise ValueError("hold.handover 'overshoot' needs a predictor (net_overshoot)")
+        self.inner, self.veh, self.hp, self.overshoot = inner, vehicle, hold, overshoot
+        self._steps = 0  #: calls so far (``predict_every``)
         self.heading = None if heading is None else np.atleast_1d(np.asarray(heading, float))
         if self.heading is not None and (
             self.heading.ndim != 1 or not np.all(np.isfinite(self.heading))
@@ -203,11 +244,15 @@ class TerminalHold:
         hold: HoldParams,
         tracking: TrackingParams,
         control_period_s: float,
+        overshoot: Overshoot | None = None,
     ) -> TerminalHold:
         """The hold at the last of ``points`` (K, 3), flown from ``start`` (3,) through them."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
         before = points[-2] if len(points) > 1 else start
-        return cls(inner, vehicle, points[-1], before, hold, tracking, control_period_s)
+        return cls(
+            inner, vehicle, points[-1], before, hold, tracking, control_period_s,
+            overshoot=overshoot,
+        )  # fmt: skip
 
     def _setup(self, n: int) -> None:
         if len(self.goal) not in (1, n):
@@ -219,6 +264,29 @@ class TerminalHold:
         self.passed = np.zeros(n, dtype=bool)
         self.left = np.zeros(n, dtype=bool)
         self.t_hold = np.full(n, np.nan)
+
+    def _overshooting(
+        self, obs: np.ndarray, x: np.ndarray, dist: np.ndarray, finite: np.ndarray
+    ) -> np.ndarray:
+        """(B,) the vehicles the ``overshoot`` rule hands over now: past the waypoint
+        before the goal, within reach of the goal in ``predict_s``, predicted to get
+        farther than ``overshoot_m`` from it after arriving."""
+        new = np.zeros(len(obs), dtype=bool)
+        if self._steps % self.hp.predict_every:
+            return new
+        passed = getattr(self.inner, "passed", None)  # the net's own pass switch
+        if passed is None or len(passed) != len(obs):
+            passed = self.passed
+        reach = np.linalg.norm(x[:, quad.V], axis=1) * self.hp.predict_s + self.hp.check_radius_m
+        with np.errstate(invalid="ignore"):
+            cand = np.flatnonzero(passed & self.passed & finite & ~self.held & (dist < reach))
+        if len(cand) and self.overshoot is not None:
+            hd = None
+            if self.heading is not None:
+                hd = np.broadcast_to(self.heading, (len(obs),))[cand]
+            far = self.overshoot(obs[cand], self.ref.goal[cand], hd)
+            new[cand[far > self.hp.overshoot_m]] = True
+        return new
 
     def __call__(self, t: float, obs: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(obs, dtype=float))
@@ -233,7 +301,11 @@ class TerminalHold:
             slow = np.linalg.norm(x[:, quad.V], axis=1) <= self.hp.speed_m_s
             d_before = np.linalg.norm(x[:, quad.P] - self.before, axis=1)
             self.passed |= d_before <= self.hp.pass_radius_m
-        new = near & (self.passed | slow) & finite & ~self.held
+        if self.hp.handover == "radius":
+            new = near & (self.passed | slow) & finite & ~self.held
+        else:
+            new = self._overshooting(obs, x, dist, finite)
+        self._steps += 1
         if np.any(new):
             self.held |= new
             self.t_hold[new] = t

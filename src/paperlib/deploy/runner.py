@@ -31,7 +31,7 @@ import pandas as pd
 
 from paperlib import quad
 from paperlib.config import Params, SimParams
-from paperlib.control.hold import TerminalHold
+from paperlib.control.hold import TerminalHold, net_overshoot
 from paperlib.control.transition import TransitionController
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.deploy import frames
@@ -164,10 +164,14 @@ class Deployment:
             net = WNCNetController(policy, veh, *self.switcher.targets())
             return net, net
         tracking = P.tracking.model_copy(update={"delay_s": self.delay})
-        if s.strategy == "transition":
-            sp = SimParams.model_validate(
+
+        def sim_params() -> SimParams:  # the loop as the simulator (transition, prediction)
+            return SimParams.model_validate(
                 {**P.sim.model_dump(), "delay_s": self.delay, "control_period_s": s.period_s}
             )
+
+        if s.strategy == "transition":
+            sp = sim_params()
             ctrl: Any = TransitionController(
                 policy, veh, track.points, sp, P.transition, P.minco, tracking, start=track.start
             )
@@ -175,8 +179,11 @@ class Deployment:
         else:
             ctrl = net = WNCNetController(policy, veh, *self.switcher.targets())
         if P.hold.enabled:
+            over = None
+            if P.hold.handover == "overshoot":
+                over = net_overshoot(policy, veh, sim_params(), P.hold.predict_s)
             ctrl = self.hold = TerminalHold.for_track(
-                ctrl, veh, track.start, track.points, P.hold, tracking, s.period_s
+                ctrl, veh, track.start, track.points, P.hold, tracking, s.period_s, over
             )
         return ctrl, net
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from paperlib import quad, sim
 from paperlib.config import HoldParams, SimParams, TrackingParams
-from paperlib.control.hold import TerminalHold
+from paperlib.control.hold import TerminalHold, net_overshoot
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.planning import Trajectory
 
@@ -131,7 +131,10 @@ def fly_two_waypoint(
         if tracking is None:
             raise ValueError("the terminal hold needs the tracking parameters")
         final = None if headings is None else np.asarray(headings, dtype=float)[..., -1]
-        ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s, final)
+        over = None
+        if hold.handover == "overshoot":
+            over = net_overshoot(policy, veh, sp, hold.predict_s)
+        ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s, final, over)
     arrived_at = np.full(len(x0), np.inf)
 
     closest = np.full(len(x0), np.inf)  # to wp1 so far

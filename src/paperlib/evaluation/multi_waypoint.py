@@ -28,7 +28,7 @@ import pandas as pd
 
 from paperlib import quad, sim
 from paperlib.config import Params, SimParams
-from paperlib.control.hold import TerminalHold
+from paperlib.control.hold import TerminalHold, net_overshoot
 from paperlib.control.moving import MovingWaypointController
 from paperlib.control.tracking import MincoReference, TrackingController, TrajectoryReference
 from paperlib.control.transition import StopAndGoController, TransitionController
@@ -105,13 +105,17 @@ def _flight(method: str, res: sim.SimResult, task: Task, sp: SimParams, tp: str,
     return Flight(method, res.t, res.x[0], tf, vmax, errs, tp, extra)
 
 
-def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams) -> Any:
-    """``ctrl`` wrapped in the terminal hover hold at the task's end (if ``hold.enabled``)."""
+def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams, policy: Policy | None = None) -> Any:
+    """``ctrl`` wrapped in the terminal hover hold at the task's end (if ``hold.enabled``;
+    ``hold.handover: overshoot`` predicts the net ``policy``)."""
     if not P.hold.enabled:
         return ctrl
     veh = P.vehicle.to_vehicle()
+    over = None
+    if P.hold.handover == "overshoot" and policy is not None:
+        over = net_overshoot(policy, veh, sp, P.hold.predict_s)
     return TerminalHold.for_track(
-        ctrl, veh, task.start, task.waypoints, P.hold, P.tracking, sp.control_period_s
+        ctrl, veh, task.start, task.waypoints, P.hold, P.tracking, sp.control_period_s, over
     )
 
 
@@ -125,7 +129,7 @@ def fly_transition(
         policy, veh, task.waypoints, sp, P.transition, P.minco, P.tracking, start=task.start
     )
     rollout_s = time.perf_counter() - t0
-    res = fly(with_hold(ctrl, task, P, sp), task, veh, sp, t_max)
+    res = fly(with_hold(ctrl, task, P, sp, policy), task, veh, sp, t_max)
     tp = ctrl.tp_s
     label = f"{np.median(tp) * 1e3:.1f} ms median" if len(tp) else "-"
     f = _flight("WN&CNet + MINCO transition", res, task, sp, label, rollout_s=rollout_s)
@@ -179,7 +183,7 @@ def run_track7(policy: Policy, P: Params, sp: SimParams) -> tuple[list[Flight], 
         for r in tc.records
     ]
     sg = StopAndGoController(policy, veh, task.waypoints, P.d_tol_m, P.transition.pass_radius_m)
-    res = fly(with_hold(sg, task, P, sp), task, veh, sp, mw.t_max_s)
+    res = fly(with_hold(sg, task, P, sp, policy), task, veh, sp, mw.t_max_s)
     flights.append(_flight("WN&CNet stop-and-go", res, task, sp, "per step"))
     m["terminal_hold"] = P.hold.enabled
     return flights, m
