@@ -18,8 +18,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
-import sys
 import time
 from collections.abc import Callable
 from functools import partial
@@ -36,10 +34,9 @@ from paperlib.control.hold import TerminalHold
 from paperlib.control.wncnet import WNCNetController
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint
 from paperlib.evaluation.sim_compare import flight_summary
-from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
 from paperlib.sim import SimResult
-from planner import machine
+from planner import machine, median_s, pinned, restart_pinned
 from wp1_loops import first_approach
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,12 +122,7 @@ def tick_us(P: config.Params, model: Path, aim: AimParams, n: int = 50) -> float
     x[quad.V] = [4.0, 0.0, 0.0]
     obs = np.r_[x, veh.hover_thrust_N][None]
     ctrl = AimedWNCNetController(policy, veh, wp1, wp2, sp, aim)
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        ctrl(0.0, obs)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e6)
+    return median_s(lambda: ctrl(0.0, obs), n) * 1e6
 
 
 def main() -> None:
@@ -142,8 +134,7 @@ def main() -> None:
     ap.add_argument("--aim", nargs="*", default=["1.0,0.5"], help="GAIN,HORIZON_S settings")
     ap.add_argument("--out", default=str(ROOT / "results/metrics/aim_correction.json"))
     a = ap.parse_args()
-    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
-        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
+    restart_pinned()
     P = config.load(a.params)
     model = Path(a.model)
     stage_tasks = pd.read_csv(a.tasks).iloc[: a.n]
@@ -155,7 +146,7 @@ def main() -> None:
             {**run(P, model, stage_tasks, aim), "tick_us_one_vehicle": tick_us(P, model, aim)}
             for aim in aims
         ],
-        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
+        "pinned": pinned(),
         "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
         "machine": machine(),
     }

@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
-import sys
 import time
 from pathlib import Path
 
@@ -32,9 +30,8 @@ from paperlib.config import SimParams
 from paperlib.dataset.tasks import sample_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.evaluation.sim_compare import benchmark_params, flight_summary
-from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
-from planner import machine, shown
+from planner import machine, pinned, restart_pinned, shown
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,8 +52,7 @@ def main() -> None:
     ap.add_argument("--period", type=float, nargs="+", default=[0.01, 0.005, 0.0025])
     ap.add_argument("--out", default=str(ROOT / "results/metrics/control_rate.json"))
     a = ap.parse_args()
-    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
-        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
+    restart_pinned()
     P = config.load(a.params)
     tab = pd.read_csv(a.table)
     starts, wp1, wp2 = held_out(P, tab.task.to_numpy())
@@ -88,7 +84,7 @@ def main() -> None:
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
         "hold_enabled": P.hold.enabled,
         "delay_s": ck["meta"]["delay_s"],
-        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
+        "pinned": pinned(),
         "runs": runs,
         "machine": machine(),
     }

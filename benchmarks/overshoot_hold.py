@@ -18,9 +18,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +27,8 @@ from aim_correction import fly_held_out
 from paperlib import config, quad
 from paperlib.control.hold import net_overshoot
 from paperlib.control.wncnet import WNCNetController
-from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
-from planner import machine
+from planner import machine, median_s, pinned, restart_pinned
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,12 +42,7 @@ def predict_ms(P: config.Params, model: Path, n: int = 30) -> float:
     x = quad.hover_state([0.5, 0.0, 1.5])
     x[quad.V] = [5.0, 0.0, 0.0]
     obs, goal = np.r_[x, veh.hover_thrust_N][None], np.array([[2.0, 0.0, 1.5]])
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        predict(obs, goal, None)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e3)
+    return median_s(lambda: predict(obs, goal, None), n) * 1e3
 
 
 def main() -> None:
@@ -63,8 +54,7 @@ def main() -> None:
     ap.add_argument("--overshoot-m", type=float, nargs="*", default=[0.22, 0.27, 0.3])
     ap.add_argument("--out", default=str(ROOT / "results/metrics/overshoot_hold.json"))
     a = ap.parse_args()
-    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
-        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
+    restart_pinned()
     P = config.load(a.params)
     model = Path(a.model)
     tasks = pd.read_csv(a.tasks).iloc[: a.n]
@@ -80,7 +70,7 @@ def main() -> None:
         "radius_rule": flown(handover="radius"),
         "overshoot_rule": [flown(handover="overshoot", overshoot_m=m) for m in a.overshoot_m],
         "predict_ms_one_vehicle": predict_ms(P, model),
-        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
+        "pinned": pinned(),
         "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
         "machine": machine(),
     }

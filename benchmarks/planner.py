@@ -16,7 +16,9 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -40,6 +42,32 @@ def shown(path: str | Path) -> str:
     in results)."""
     path = Path(path).resolve()
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
+
+
+def restart_pinned() -> None:
+    """Restart this script under the kernel's numerical pins (``paperlib.numerics``), as
+    the stages run, unless they are off or already set."""
+    from paperlib.numerics import PINS, pins_apply
+
+    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
+
+
+def pinned() -> bool:
+    """Whether this process runs under the kernel's numerical pins."""
+    from paperlib.numerics import PINS
+
+    return all(os.environ.get(k) == v for k, v in PINS.items())
+
+
+def median_s(fn: Callable[[], object], n: int) -> float:
+    """Median wall time of ``n`` calls of ``fn``, s."""
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def machine() -> str:

@@ -24,8 +24,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -34,9 +32,8 @@ import pandas as pd
 from control_rate import held_out
 from paperlib import config, quad
 from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT, load_policy
-from planner import machine
+from planner import machine, pinned, restart_pinned
 
 ROOT = Path(__file__).resolve().parents[1]
 NEAR_M = 1.5  #: a local minimum of the distance to wp1 below this is an approach, m
@@ -118,14 +115,13 @@ def main() -> None:
     ap.add_argument("--online-radius", type=float, nargs="*", default=[0.5, 0.75, 1.0])
     ap.add_argument("--out", default=str(ROOT / "results/metrics/wp1_loops.json"))
     a = ap.parse_args()
-    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
-        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
+    restart_pinned()
     P = config.load(a.params)
     tasks, model = pd.read_csv(a.tasks), Path(a.model)
     out = {
         **loop_stats(P, tasks, model),
         "online_radius": [loop_stats(P, tasks, model, r) for r in a.online_radius],
-        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
+        "pinned": pinned(),
         "machine": machine(),
     }
     Path(a.out).write_text(json.dumps(out, indent=2) + "\n")

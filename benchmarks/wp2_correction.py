@@ -20,8 +20,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
-import sys
 from functools import partial
 from pathlib import Path
 
@@ -34,9 +32,8 @@ from paperlib import config, quad, sim
 from paperlib.config import SimParams
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.evaluation.metrics import FlightMetrics
-from paperlib.numerics import PINS, pins_apply
 from paperlib.policy.export import CHECKPOINT
-from planner import machine
+from planner import machine, pinned, restart_pinned
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -166,8 +163,7 @@ def main() -> None:
     )
     ap.add_argument("--out", default=str(ROOT / "results/metrics/wp2_correction.json"))
     a = ap.parse_args()
-    if pins_apply() and any(os.environ.get(k) != v for k, v in PINS.items()):
-        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **PINS})
+    restart_pinned()
     P = config.load(a.params)
     model = Path(a.model)
     tasks = pd.read_csv(a.tasks).iloc[: a.n]
@@ -186,7 +182,7 @@ def main() -> None:
         "plain": plain,
         "hover_losses_plain": hover_losses(res, fm, wp2, P),
         "corrected": runs,
-        "pinned": all(os.environ.get(k) == v for k, v in PINS.items()),
+        "pinned": pinned(),
         "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
         "machine": machine(),
     }
