@@ -181,22 +181,27 @@ def test_stop_and_t_max():
     assert sim.simulate(x0, ctrl, BARE, SIM, t_max=0.0).x.shape == (2, 1, 13)
 
 
-def test_batch_equals_single():
+@pytest.mark.parametrize(("thrust_tau_s", "delay_s"), [(0.02, 0.03), (0.0, 0.0175)])
+def test_batch_equals_single(thrust_tau_s, delay_s):
+    """A vehicle flown alone (one CasADi call per control period, ``sim._period_function``)
+    flies its flight in a batch (the NumPy loop, batches above ``quad.SMALL_BATCH``) bit
+    for bit: thrust lag, a delay between control instants, clipped torques."""
     rng = np.random.default_rng(1)
-    B = 4
+    B = quad.SMALL_BATCH + 2
     x0 = np.stack([quad.hover_state(rng.normal(size=3), rng.uniform(-3, 3)) for _ in range(B)])
     x0[:, 3:6] = rng.normal(size=(B, 3))
     x0[:, 10:13] = rng.normal(scale=0.5, size=(B, 3))
-    params = sim_params(thrust_tau_s=0.02)
-    batch = sim.simulate(x0, feedback, VEH, params, t_max=1.0, thrust0=np.linspace(1.0, 3.0, B))
+    thrust0 = np.linspace(1.0, 3.0, B)
+    params = sim_params(thrust_tau_s=thrust_tau_s, delay_s=delay_s)
+    batch = sim.simulate(x0, feedback, VEH, params, t_max=1.0, thrust0=thrust0)
+    tau = np.abs(sim.rate_loop_torque(batch.cmd[..., 1:], batch.x[..., quad.W], VEH, params))
+    assert np.any(tau == np.asarray(VEH.torque_max_Nm))  # the torque limit was met
     for b in range(B):
-        one = sim.simulate(x0[b], feedback, VEH, params, t_max=1.0, thrust0=1.0 + 2.0 * b / 3)
+        one = sim.simulate(x0[b], feedback, VEH, params, t_max=1.0, thrust0=thrust0[b])
         assert one.x.shape[0] == 1
         np.testing.assert_array_equal(one.t, batch.t)
         for name in ("x", "thrust", "cmd", "obs"):
-            np.testing.assert_allclose(
-                getattr(one, name)[0], getattr(batch, name)[b], rtol=0, atol=1e-12, err_msg=name
-            )
+            np.testing.assert_array_equal(getattr(one, name)[0], getattr(batch, name)[b], name)
     assert np.ptp(batch.positions) > 0.1  # it actually moved
 
 

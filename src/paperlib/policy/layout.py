@@ -107,8 +107,8 @@ def network_input(
     if headings is not None:
         hd = np.broadcast_to(np.asarray(headings, dtype=float), (*p.shape[:-1], 2))
         att = np.concatenate([att, quad.wrap_angle(hd - rpy[..., 2:3])], axis=-1)
-    rel = [heading_frame(u) for u in (wp1 - p, wp2 - p, x[..., quad.V])]
-    return np.concatenate([*rel, att, thrust[..., None]], axis=-1)
+    rel = heading_frame(np.stack([wp1 - p, wp2 - p, x[..., quad.V]]))  # one call for all three
+    return np.concatenate([rel[0], rel[1], rel[2], att, thrust[..., None]], axis=-1)
 
 
 def as_heading_inputs(inputs: np.ndarray) -> np.ndarray:
