@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from control_rate import held_out
+from control_rate import held_out, stage_alone_tf
 from paperlib import config, quad
 from paperlib.config import HoldParams, SimParams
 from paperlib.control.aim import AimedWNCNetController, AimParams
@@ -107,7 +107,7 @@ def fly_held_out(
         out["handed_over"] = int(flown.held.sum())
     if ctrl is WNCNetController and not (hold is not None and hold.enabled):
         out["max_abs_diff_to_stage_net_tf_s"] = float(
-            np.nanmax(np.abs(fm.tf_s - stage_tasks["net_tf_s"].to_numpy()))
+            np.nanmax(np.abs(fm.tf_s - stage_alone_tf(stage_tasks)))
         )
     return out, res, fm
 

@@ -44,6 +44,12 @@ def held_out(P: config.Params, ids: np.ndarray) -> tuple[np.ndarray, ...]:
     return starts, *(np.stack([t.waypoints[k] for t in tasks]) for k in (0, 1))
 
 
+def stage_alone_tf(tab: pd.DataFrame) -> np.ndarray:
+    """The net alone's t_f (s) per task of a ``sim_compare_tasks.csv``: its ``net_tf_s``,
+    or, where the stage flew the hold (``hold.enabled``), its ``alone_tf_s``."""
+    return tab["alone_tf_s" if "alone_tf_s" in tab else "net_tf_s"].to_numpy()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=str(ROOT / "models"))
@@ -66,7 +72,16 @@ def main() -> None:
         )
         t0 = time.perf_counter()
         _, fm, _ = fly_two_waypoint(
-            policy, starts, wp1, wp2, veh, sp, P.sim_compare.t_max_s, P.hold.check_s, hold=P.hold
+            policy,
+            starts,
+            wp1,
+            wp2,
+            veh,
+            sp,
+            P.sim_compare.t_max_s,
+            P.hold.check_s,
+            hold=P.hold,
+            tracking=P.tracking,
         )
         run = {
             "control_period_s": period,

@@ -2,12 +2,14 @@
 against the net alone and the radius rule, on the ``sim_compare`` held-out tasks.
 
     python benchmarks/overshoot_hold.py [--model models] [--n N] [--overshoot-m 0.27 ...]
+                                        [--predict-s 1.2 ...]
 
 Flies the stage's held-out tasks (drawn again from its seed, the planned t_f read from
 the committed ``results/tables/sim_compare_tasks.csv``) with the net alone (which must
 give the stage's own flights), with the hold's radius rule (the stage's ``with_hold``
-flight) and with the overshoot rule at each ``--overshoot-m`` (the other settings from
-``params.yaml``): the stage's numbers and the vehicles handed over. Then the time of one
+flight) and with the overshoot rule at each ``--overshoot-m`` and at each ``--predict-s``
+(the other settings from ``params.yaml``): the stage's numbers and the vehicles handed
+over. Then the time of one
 predicting control step for one vehicle (the deploy loop's case; period 10 ms). Under the
 kernel's numerical pins (it restarts itself with them). Writes
 ``results/metrics/overshoot_hold.json``.
@@ -52,6 +54,7 @@ def main() -> None:
     ap.add_argument("--tasks", default=str(ROOT / "results/tables/sim_compare_tasks.csv"))
     ap.add_argument("--n", type=int, default=None, help="the first N tasks only")
     ap.add_argument("--overshoot-m", type=float, nargs="*", default=[0.22, 0.27, 0.3])
+    ap.add_argument("--predict-s", type=float, nargs="*", default=[1.2, 1.6])
     ap.add_argument("--out", default=str(ROOT / "results/metrics/overshoot_hold.json"))
     a = ap.parse_args()
     restart_pinned()
@@ -69,6 +72,7 @@ def main() -> None:
         "net_alone": flown(),
         "radius_rule": flown(handover="radius"),
         "overshoot_rule": [flown(handover="overshoot", overshoot_m=m) for m in a.overshoot_m],
+        "predict_s": [flown(handover="overshoot", predict_s=s) for s in a.predict_s],
         "predict_ms_one_vehicle": predict_ms(P, model),
         "pinned": pinned(),
         "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),

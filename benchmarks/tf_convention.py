@@ -9,7 +9,8 @@ time read at the tolerance by one read at the full stop. ``sim_compare`` reads b
 the tolerance (``tf_ratio``: the first time within ``sim.arrival_radius_m`` of wp2), which
 is stricter on the net by the plans' last 0.2 m. This script gives both, over the tasks
 the net arrived on. ``sim_compare.json`` holds the plans' mean t_N over all planned
-tasks (``cpc_tN_mean_s``), the per-task table the net's t_f; the tasks the net did not
+tasks (``cpc_tN_mean_s``), the per-task table the net's t_f (with the hold where the stage
+flew it, and the net alone's, ``net_alone``); the tasks the net did not
 arrive on are planned again here (the benchmark tasks are deterministic: their t_f at the
 tolerance must equal the table's, which is checked) to take their t_N out of the mean.
 Writes ``results/metrics/tf_convention.json``. Seconds: one NLP compile at most.
@@ -44,32 +45,42 @@ def main() -> None:
     df = pd.read_csv(res / "tables" / "sim_compare_tasks.csv")
     if len(df) != m["n_tasks"]:
         raise ValueError(f"{len(df)} task rows against n_tasks {m['n_tasks']} in sim_compare.json")
-    arrived = df["net_tf_s"].notna().to_numpy()
     veh = P.vehicle.to_vehicle()
     planner = MultiPhasePlanner(veh, P.planner, P.dataset.d_tol_m, P.dataset.rate_cost_s2)
-    missing = []
-    for i, tf_table in zip(df.loc[~arrived, "task"], df.loc[~arrived, "cpc_tf_s"], strict=True):
-        traj = planner.plan(sample_task(P.seed, int(i), P.box, P.dataset.min_leg_m))
-        tf = float(planned_metrics(traj, veh, P.sim.arrival_radius_m).tf_s[0])
-        if abs(tf - tf_table) > 1e-6:
-            raise RuntimeError(f"task {i}: replanned t_f {tf} s, the table's {tf_table} s")
-        missing.append({"task": int(i), "cpc_tN_s": traj.t_final, "cpc_tf_s": tf})
-    n, k = len(df), int(arrived.sum())
-    tn_arrived = (n * m["cpc_tN_mean_s"] - sum(r["cpc_tN_s"] for r in missing)) / k
-    net_tf = float(df.loc[arrived, "net_tf_s"].mean())
-    cpc_tf = float(df.loc[arrived, "cpc_tf_s"].mean())
+
+    def convention(column: str) -> dict:
+        """Both ratios of the net's t_f in ``column``, over the tasks it arrived on."""
+        arrived = df[column].notna().to_numpy()
+        missing = []
+        for i, tf_table in zip(df.loc[~arrived, "task"], df.loc[~arrived, "cpc_tf_s"], strict=True):
+            traj = planner.plan(sample_task(P.seed, int(i), P.box, P.dataset.min_leg_m))
+            tf = float(planned_metrics(traj, veh, P.sim.arrival_radius_m).tf_s[0])
+            if abs(tf - tf_table) > 1e-6:
+                raise RuntimeError(f"task {i}: replanned t_f {tf} s, the table's {tf_table} s")
+            missing.append({"task": int(i), "cpc_tN_s": traj.t_final, "cpc_tf_s": tf})
+        n, k = len(df), int(arrived.sum())
+        tn_arrived = (n * m["cpc_tN_mean_s"] - sum(r["cpc_tN_s"] for r in missing)) / k
+        net_tf = float(df.loc[arrived, column].mean())
+        cpc_tf = float(df.loc[arrived, "cpc_tf_s"].mean())
+        return {
+            "n_tasks": n,
+            "n_arrived": k,
+            "net_tf_mean_s": net_tf,
+            "cpc_tf_mean_s": cpc_tf,
+            "cpc_tN_mean_s": tn_arrived,
+            "tf_ratio": net_tf / cpc_tf,
+            "tf_ratio_paper_convention": net_tf / tn_arrived,
+            "not_arrived": missing,
+        }
+
     out = {
-        "n_tasks": n,
-        "n_arrived": k,
-        "net_tf_mean_s": net_tf,
-        "cpc_tf_mean_s": cpc_tf,
-        "cpc_tN_mean_s": tn_arrived,
-        "tf_ratio": net_tf / cpc_tf,
-        "tf_ratio_paper_convention": net_tf / tn_arrived,
+        "terminal_hold": m["terminal_hold"],
+        **convention("net_tf_s"),
         "paper": {"cpc_tN_mean_s": 1.89, "net_tf_mean_s": 1.91, "ratio": 1.91 / 1.89},
-        "not_arrived": missing,
         "machine": machine(),
     }
+    if "alone_tf_s" in df:  # the stage flew the hold: the paper's controller, the net alone
+        out["net_alone"] = convention("alone_tf_s")
     if abs(out["tf_ratio"] - m["tf_ratio"]) > 1e-9:
         raise RuntimeError(f"table ratio {out['tf_ratio']} != sim_compare.json {m['tf_ratio']}")
     (res / "metrics" / "tf_convention.json").write_text(json.dumps(out, indent=2) + "\n")

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from control_rate import held_out
+from control_rate import held_out, stage_alone_tf
 from paperlib import config, quad
 from paperlib.evaluation.metrics import fly_two_waypoint
 from paperlib.policy.export import CHECKPOINT, load_policy
@@ -102,7 +102,7 @@ def loop_stats(
     }
     if online_radius_m is None:  # the stage's flights, if ``model_dir`` is its net
         out["max_abs_diff_to_stage_net_tf_s"] = float(
-            np.nanmax(np.abs(fm.tf_s - stage_tasks["net_tf_s"].to_numpy()))
+            np.nanmax(np.abs(fm.tf_s - stage_alone_tf(stage_tasks)))
         )
     return out
 

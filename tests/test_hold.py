@@ -14,6 +14,8 @@ from paperlib.evaluation.metrics import path_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 P = config.load(ROOT / "params.yaml")
+#: the radius rule of hand-over (the tests of the overshoot rule are at the end)
+RADIUS = P.hold.model_copy(update={"handover": "radius"})
 VEH = P.vehicle.to_vehicle()
 SP = P.sim
 GOAL = np.array([0.0, 0.0, 1.0])
@@ -75,7 +77,7 @@ def test_hold_stops_a_vehicle_that_would_fly_through_the_goal() -> None:
     free = sim.simulate(x0, overshooter(), VEH, SP, 4.0)
     assert np.linalg.norm(free.x[0, -1, :3] - GOAL) > 0.9  # without the hold: ends at -1
     ctrl = TerminalHold(
-        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), P.hold, P.tracking, SP.control_period_s
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), RADIUS, P.tracking, SP.control_period_s
     )
     res = sim.simulate(x0, ctrl, VEH, SP, 4.0)
     d = np.linalg.norm(res.x[0, :, :3] - GOAL, axis=1)
@@ -90,13 +92,13 @@ def test_hold_waits_for_the_waypoint_before_the_goal_and_for_leaving_the_goal() 
     # The 'before' waypoint is never passed and the vehicle is fast near the goal: no hold.
     x0 = quad.hover_state(np.array([1.5, 0.0, 1.0]))
     ctrl = TerminalHold(
-        overshooter(), VEH, GOAL, np.array([5.0, 5.0, 1.0]), P.hold, P.tracking, SP.control_period_s
+        overshooter(), VEH, GOAL, np.array([5.0, 5.0, 1.0]), RADIUS, P.tracking, SP.control_period_s
     )
     sim.simulate(x0, ctrl, VEH, SP, 1.0)
     assert not ctrl.held[0]
     # A track that starts at its goal (the flower) is not held at the start.
     ctrl = TerminalHold(
-        TrackingController(Point(GOAL), VEH, P.tracking), VEH, GOAL, GOAL, P.hold, P.tracking, 0.01
+        TrackingController(Point(GOAL), VEH, P.tracking), VEH, GOAL, GOAL, RADIUS, P.tracking, 0.01
     )
     sim.simulate(quad.hover_state(GOAL), ctrl, VEH, SP, 0.5)
     assert not ctrl.held[0]
@@ -104,7 +106,7 @@ def test_hold_waits_for_the_waypoint_before_the_goal_and_for_leaving_the_goal() 
 
 def test_held_vehicle_with_a_nan_observation_gets_the_safe_command() -> None:
     ctrl = TerminalHold(
-        overshooter(), VEH, np.stack([GOAL, GOAL]), np.stack([GOAL, GOAL]), P.hold, P.tracking, 0.01
+        overshooter(), VEH, np.stack([GOAL, GOAL]), np.stack([GOAL, GOAL]), RADIUS, P.tracking, 0.01
     )
     obs = np.concatenate(
         [np.stack([quad.hover_state(GOAL + np.array([1.2, 0, 0]))] * 2), [[1.9], [1.9]]], 1
@@ -157,10 +159,10 @@ def test_hold_turns_to_a_goal_heading_within_the_yaw_rate_bound() -> None:
     goal_psi = np.deg2rad([100.0, -60.0])
     x0 = np.stack([quad.hover_state(np.array([1.5, 0.0, 1.0]))] * 2)
     keep = TerminalHold(
-        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), P.hold, P.tracking, 0.01
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), RADIUS, P.tracking, 0.01
     )
     turn = TerminalHold(
-        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), P.hold, P.tracking, 0.01, goal_psi
+        overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), RADIUS, P.tracking, 0.01, goal_psi
     )
     kept, res = (sim.simulate(x0, c, VEH, SP, 4.0) for c in (keep, turn))
     yaw = quad.quat_yaw(res.x[:, -1, quad.Q])
@@ -176,7 +178,7 @@ def test_hold_turns_to_a_goal_heading_within_the_yaw_rate_bound() -> None:
     end = turn.t_hold + 1.875 * np.abs(goal_psi) / (share * bound) + 0.2
     yaw_end = [quad.quat_yaw(res.x[i, np.searchsorted(res.t, end[i]), quad.Q]) for i in (0, 1)]
     np.testing.assert_allclose(yaw_end, goal_psi, atol=np.deg2rad(2.0))
-    slow = P.hold.model_copy(update={"yaw_rate_share": 0.5 * share})
+    slow = RADIUS.model_copy(update={"yaw_rate_share": 0.5 * share})
     late = TerminalHold(
         overshooter(), VEH, GOAL, np.array([1.0, 0.0, 1.0]), slow, P.tracking, 0.01, goal_psi
     )
@@ -186,7 +188,7 @@ def test_hold_turns_to_a_goal_heading_within_the_yaw_rate_bound() -> None:
     ]
     assert np.all(np.abs(quad.wrap_angle(yaw_slow - goal_psi)) > np.deg2rad(10.0))  # half as fast
     with pytest.raises(ValueError, match="headings for a batch"):
-        TerminalHold(overshooter(), VEH, GOAL, GOAL, P.hold, P.tracking, 0.01, np.zeros(3))(
+        TerminalHold(overshooter(), VEH, GOAL, GOAL, RADIUS, P.tracking, 0.01, np.zeros(3))(
             0.0, np.concatenate([x0, [[1.9], [1.9]]], axis=1)
         )
 

@@ -179,16 +179,16 @@ def test_tiny_pipeline_is_consistent(tiny_run: Path) -> None:
     dl = json.loads((res / "metrics" / "delay_sweep.json").read_text())
     assert dl["delays_s"] == [0.0, 0.03] and len(dl["net_tf_s"]) == len(dl["net_wp1_err_m"]) == 2
     assert dl["trained_delay_s"] == 0.03 and 0 < dl["cpc_tf_s"] < 4.0
-    # the hold is off by default: the stage also flies the same tasks with it
-    assert not sc["terminal_hold"] and 0 <= sc["with_hold"]["success_rate"] <= 1
-    assert "ours, net + hold" in (res / "tables" / "sim_compare.md").read_text()
+    # the hold is on by default: the stage also flies the same tasks with the net alone
+    assert sc["terminal_hold"] and 0 <= sc["net_alone"]["success_rate"] <= 1
+    assert "ours, net alone" in (res / "tables" / "sim_compare.md").read_text()
     mw = json.loads((res / "metrics" / "multi_waypoint.json").read_text())
     assert len(mw["moving_emax_m"]) == 4 and mw["cpc_tf_s"] is None  # CPC skipped
     assert "| method" in (res / "tables" / "multi_waypoint.md").read_text()
     hd = json.loads((res / "metrics" / "heading.json").read_text())
     assert hd["dataset_n_tasks"] == 6 and hd["n_tasks"] + hd["n_planned_failed"] == 3
     assert hd["cpc_wp1_heading_err_deg_mean"] <= np.degrees(0.2) + 1e-6  # within d_tol
-    assert not hd["terminal_hold"] and 0 <= hd["with_hold"]["success_rate"] <= 1
+    assert hd["terminal_hold"] and 0 <= hd["net_alone"]["success_rate"] <= 1
     names = pd.read_parquet(tiny_run / "data" / "heading" / "dataset" / "pairs" / "val.parquet")
     assert "in_dpsi_wp1" in names and "in_yaw" not in names
     for f in ("wncnet.ckpt", "wncnet.pt", "wncnet.onnx"):

@@ -78,10 +78,9 @@ class WNCNetController:
         self.headings = None if headings is None else np.asarray(headings, dtype=float)
 
     def _targets(
-        self, obs: np.ndarray, ok: np.ndarray | slice
+        self, obs: np.ndarray, ok: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """wp1, wp2 and headings of the valid vehicles ``ok`` (a mask, or ``slice(None)``:
-        all), the pass switch applied."""
+        """wp1, wp2 and headings of the valid vehicles ``ok``, the pass switch applied."""
         n = len(obs)
         wp1 = np.broadcast_to(self.wp1, (n, 3))
         wp2 = np.broadcast_to(self.wp2, (n, 3))
@@ -114,14 +113,13 @@ class WNCNetController:
         ok = self.valid(obs)
         cmd = np.zeros((len(obs), 4))
         cmd[:, 0] = self.veh.hover_thrust_N
-        sel = slice(None) if ok.all() else ok  # the same rows; a mask copies them
-        wp1, wp2, hd = self._targets(obs, sel)
+        wp1, wp2, hd = self._targets(obs, ok)
         if np.any(ok):
-            x_in = network_input(obs[sel, : quad.NX], obs[sel, quad.NX], wp1, wp2, hd)
+            x_in = network_input(obs[ok, : quad.NX], obs[ok, quad.NX], wp1, wp2, hd)
             out = self.policy(x_in)  # [omega, T]
             wmax = np.asarray(self.veh.omega_max_rad_s)
-            cmd[sel, 0] = np.clip(out[:, 3], self.veh.thrust_min_N, self.veh.thrust_max_N)
-            cmd[sel, 1:] = np.clip(out[:, :3], -wmax, wmax)
+            cmd[ok, 0] = np.clip(out[:, 3], self.veh.thrust_min_N, self.veh.thrust_max_N)
+            cmd[ok, 1:] = np.clip(out[:, :3], -wmax, wmax)
             bad = ~np.all(np.isfinite(cmd), axis=1)
             cmd[bad] = [self.veh.hover_thrust_N, 0.0, 0.0, 0.0]
             ok &= ~bad
