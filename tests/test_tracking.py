@@ -197,6 +197,27 @@ def test_predictor_fills_the_delay_with_hover_and_returns_a_new_array() -> None:
     assert off.steps == 0 and off.last is None and np.array_equal(off(x), x)
 
 
+@pytest.mark.parametrize("recorded", [1, 3, 5])
+def test_predictor_of_one_vehicle_is_the_batch_one_bit_for_bit(recorded: int) -> None:
+    """A vehicle alone (one CasADi call, ``tracking._delay_function``) is predicted as in a
+    batch above ``quad.SMALL_BATCH`` (the NumPy loop), with the delay filled by hover."""
+    rng = np.random.default_rng(3)
+    B = quad.SMALL_BATCH + 2
+    x = np.stack([quad.hover_state(rng.normal(size=3), rng.uniform(-3, 3)) for _ in range(B)])
+    x[:, 3:6], x[:, 10:13] = rng.normal(size=(B, 3)), rng.normal(size=(B, 3))
+    batch = DelayPredictor(VEH, 0.03, 0.01)
+    cmds = [np.c_[rng.uniform(2, 20, B), rng.normal(size=(B, 3))] for _ in range(recorded)]
+    for c in cmds:
+        batch.record(c)
+    full = batch(x)
+    assert np.abs(full - x).max() > 0.01  # it predicted something
+    for b in range(B):
+        one = DelayPredictor(VEH, 0.03, 0.01)
+        for c in cmds:
+            one.record(c[b : b + 1])
+        np.testing.assert_array_equal(one(x[b : b + 1])[0], full[b])
+
+
 def test_acceleration_of_a_tilted_vehicle_at_rest() -> None:
     """At rest no drag: ``a = T/m z_b - g e3``; batched like the states."""
     x = quad.hover_state([0.0, 0.0, 1.0])

@@ -170,6 +170,33 @@ def rk4_numpy(x: np.ndarray, u: np.ndarray, dt: float, veh: Vehicle) -> np.ndarr
     return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+def rk4_components(x: list[Any], u: list[Any], dt: float, veh: Vehicle) -> list[Any]:
+    """One RK4 step of :func:`dynamics_components` on 13 state components (CasADi
+    scalars): the operations of :func:`rk4_numpy` in its order, so the same bits."""
+
+    def shifted(k: list[Any], h: float) -> list[Any]:
+        return [a + h * d for a, d in zip(x, k, strict=True)]
+
+    k1 = dynamics_components(x, u, veh)
+    k2 = dynamics_components(shifted(k1, 0.5 * dt), u, veh)
+    k3 = dynamics_components(shifted(k2, 0.5 * dt), u, veh)
+    k4 = dynamics_components(shifted(k3, dt), u, veh)
+    return [
+        a + dt / 6.0 * (b + 2 * c + 2 * d + e)
+        for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)
+    ]
+
+
+def normalized_quaternion(x: list[Any]) -> list[Any]:
+    """13 state components (CasADi scalars) with the quaternion divided by its norm, as
+    :func:`paperlib.sim.simulate` does in NumPy (the same sum order, so the same bits)."""
+    import casadi as ca
+
+    q = x[Q]
+    norm = ca.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return [*x[: Q.start], *(c / norm for c in q), *x[Q.stop :]]
+
+
 def rk4_casadi(veh: Vehicle, substeps: int = 1):
     """CasADi ``Function('F', [x, u, dt], [x_next])``: RK4 with ``substeps`` steps, SX."""
     import casadi as ca

@@ -139,27 +139,13 @@ def _period_function(vehicle: quad.Vehicle, sim: SimParams) -> Any:
     tau_max = list(vehicle.torque_max_Nm)
     x0, T, wc = ca.SX.sym("x", quad.NX), ca.SX.sym("T", n_sub), ca.SX.sym("omega_c", 3)
 
-    def f(x: list, u: list) -> list:
-        return quad.dynamics_components(x, u, vehicle)
-
     x, xs = [x0[i] for i in range(quad.NX)], []
     for k in range(n_sub):
         tau = [
             ca.fmin(ca.fmax(JK[i] * (wc[i] - x[quad.W.start + i]), -tau_max[i]), tau_max[i])
             for i in range(3)
         ]
-        u = [T[k], *tau]
-        k1 = f(x, u)
-        k2 = f([a + 0.5 * dt * d for a, d in zip(x, k1, strict=True)], u)
-        k3 = f([a + 0.5 * dt * d for a, d in zip(x, k2, strict=True)], u)
-        k4 = f([a + dt * d for a, d in zip(x, k3, strict=True)], u)
-        x = [
-            a + dt / 6.0 * (b + 2 * c + 2 * d + e)
-            for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)
-        ]
-        q = x[quad.Q]
-        norm = ca.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        x[quad.Q] = [c / norm for c in q]
+        x = quad.normalized_quaternion(quad.rk4_components(x, [T[k], *tau], dt, vehicle))
         xs.append(ca.vertcat(*x))
     return ca.Function("period", [x0, T, wc], [ca.horzcat(*xs)])
 

@@ -22,9 +22,10 @@ References (:class:`Reference`) give ``p, v, a, j, psi, psi_dot`` at a time: ada
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -138,6 +139,25 @@ def acceleration(x: np.ndarray, thrust: np.ndarray | float, veh: quad.Vehicle) -
     return quad.f_numpy(x, u, veh)[..., quad.V]
 
 
+@functools.lru_cache(maxsize=16)
+def _delay_function(vehicle: quad.Vehicle, steps: int, h: float, substeps: int) -> Any:
+    """CasADi ``Function(x (13), commands (4, steps), zero (3)) -> x (13)``: the roll-forward
+    of :class:`DelayPredictor` for one vehicle, its NumPy operations in their order (the
+    same bits, ``tests/test_tracking.py``) in one call. ``zero``: the torques, fed as an
+    input so that CasADi does not simplify them away."""
+    import casadi as ca
+
+    x0, C, tau = ca.SX.sym("x", quad.NX), ca.SX.sym("C", 4, steps), ca.SX.sym("tau", 3)
+    x = [x0[i] for i in range(quad.NX)]
+    for k in range(steps):
+        u = [C[0, k], tau[0], tau[1], tau[2]]
+        for _ in range(substeps):
+            x[quad.W] = [C[1 + i, k] for i in range(3)]
+            x = quad.rk4_components(x, u, h, vehicle)
+        x = quad.normalized_quaternion(x)
+    return ca.Function("delay", [x0, C, tau], [ca.vertcat(*x)])
+
+
 class DelayPredictor:
     """The state now, predicted from an observation ``delay_s`` old.
 
@@ -182,6 +202,10 @@ class DelayPredictor:
         hover[:, 0] = self.veh.hover_thrust_N
         cmds = [hover] * (self.steps - len(cmds)) + cmds
         h = self.period / self.SUBSTEPS
+        if len(x) <= quad.SMALL_BATCH:  # the same steps in one CasADi call per vehicle
+            F = _delay_function(self.veh, self.steps, h, self.SUBSTEPS)
+            C, zero = np.stack(cmds, axis=2), np.zeros(3)  # (B, 4, steps)
+            return np.stack([np.asarray(F(x[b], C[b], zero)).ravel() for b in range(len(x))])
         for cmd in cmds:
             u = np.concatenate([cmd[:, :1], np.zeros((len(x), 3))], axis=1)
             for _ in range(self.SUBSTEPS):
