@@ -117,14 +117,14 @@ tracking:                       # flatness-based tracking controller (Faessler e
   delay_s: 0.03                 # delay the predictor compensates (= sim.delay_s), s
 
 hold:                           # terminal hover hold: the tracking controller takes the final hover (README)
-  enabled: false                # true: the tracking controller takes the final hover (off: it loses hovers the net holds, README)
+  enabled: true                 # true: the tracking controller takes the final hover (handed over as `handover` says; false: the net alone)
   radius_m: 0.5                 # hand over within this distance of the final waypoint, m
   pass_radius_m: 0.5            # ... once the waypoint before it was passed within this, m
   speed_m_s: 1.0                # ... or, that waypoint missed, once slower than this, m/s
   check_s: 1.0                  # hover held: stays within check_radius_m for this long after arrival, s
   check_radius_m: 0.3           # (every stage reports it, with and without the hold), m
   yaw_rate_share: 0.9           # turn to a desired final heading at this share of the yaw-rate bound (0.5: 27 of 191 heading flights ended > 10 deg off, README)
-  handover: radius              # radius: within radius_m (above); overshoot: where the net's own closed loop, predicted, would overshoot (README: Hover hold)
+  handover: overshoot           # radius: within radius_m (above; loses hovers the net holds, README); overshoot: where the net's own closed loop, predicted, would overshoot (README: Hover hold)
   overshoot_m: 0.27             # overshoot: hand over where the predicted largest distance after the arrival exceeds this, m
   predict_s: 0.8                # overshoot: the prediction's length, s
   predict_every: 5              # overshoot: predict at every n-th control step (a prediction for one vehicle costs 27-65 ms here, README)

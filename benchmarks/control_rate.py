@@ -4,7 +4,8 @@
 
 The simulator holds each command for ``sim.control_period_s`` (10 ms: the paper's 100 Hz,
 and the deploy script's setpoint rate). This flies the 1000 held-out ``sim_compare``
-tasks with the net alone, as the stage does, once per ``--period``, and reports the
+tasks with the net alone (the stage's ``net_alone`` flight where it flies the hold), once
+per ``--period``, and reports the
 stage's numbers for each (``flight_summary``: success, hover held, t_f ratio against
 the planner's t_f of the committed ``results/tables/sim_compare_tasks.csv``, wp1 error).
 The tasks are drawn again from the stage's seed (no plans needed); at the pipeline's
@@ -80,8 +81,6 @@ def main() -> None:
             sp,
             P.sim_compare.t_max_s,
             P.hold.check_s,
-            hold=P.hold,
-            tracking=P.tracking,
         )
         run = {
             "control_period_s": period,
@@ -89,7 +88,7 @@ def main() -> None:
             "wall_s": time.perf_counter() - t0,
         }
         if period == P.sim.control_period_s:
-            same = np.array_equal(fm.tf_s, tab.net_tf_s.to_numpy(), equal_nan=True)
+            same = np.array_equal(fm.tf_s, stage_alone_tf(tab), equal_nan=True)
             run["flights_equal_table"] = bool(same)
         runs.append(run)
         print(json.dumps(run), flush=True)
@@ -97,7 +96,7 @@ def main() -> None:
         "n_tasks": len(tab),
         "model": shown(a.model),
         "model_sha256": hashlib.sha256((Path(a.model) / CHECKPOINT).read_bytes()).hexdigest(),
-        "hold_enabled": P.hold.enabled,
+        "hold_enabled": False,  # the net alone
         "delay_s": ck["meta"]["delay_s"],
         "pinned": pinned(),
         "runs": runs,
