@@ -187,6 +187,52 @@ def test_transition_standin_passes_every_waypoint_without_stopping(params) -> No
     assert tf < 4.0
 
 
+class SwitchedStandin:
+    """``standin_policy`` with the pass switch of a trained net (``pass_radius_m``)."""
+
+    pass_radius_m = 0.3
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return standin_policy(x)
+
+
+@pytest.mark.parametrize("kind", ["transition", "stop_and_go"])
+def test_the_hold_cue_comes_only_after_the_last_pair_passes_its_first_waypoint(
+    params, kind: str
+) -> None:
+    """``passed``, the terminal hold's cue of a track controller, is the net's own pass
+    switch on the last pair: false through the track, true only after the closest approach
+    to the waypoint before the stop (so the hold cannot cut a loop back to it)."""
+    from paperlib import sim
+
+    wps = np.array([[1.5, 0, 1.0], [3.0, 0.5, 1.2], [4.5, 0.5, 1.0], [6.0, 0.0, 1.0]])
+    start = np.array([0.0, 0, 1])
+    if kind == "transition":
+        ctrl = TransitionController(
+            SwitchedStandin(), VEH, wps, params.sim, params.transition, params.minco,
+            params.tracking, start=start,
+        )  # fmt: skip
+    else:
+        ctrl = StopAndGoController(SwitchedStandin(), VEH, wps, 0.2, 0.5)
+    cue = []
+
+    def flown(t: float, obs: np.ndarray) -> np.ndarray:
+        cmd = ctrl(t, obs)
+        cue.append(bool(ctrl.passed.any()))
+        return cmd
+
+    res = sim.simulate(quad.hover_state(start), flown, VEH, params.sim, 6.0)
+    cue = np.array(cue)
+    d = np.linalg.norm(res.obs[0, :, :3] - wps[-2], axis=1)  # what the net sees
+    assert cue.any() and d.min() <= SwitchedStandin.pass_radius_m
+    first = np.argmax(cue)
+    assert first > np.argmin(d[: first + 1]) and d[first] > d[: first + 1].min()
+    assert not cue[: np.argmin(d)].any()  # never before the closest approach
+    plain = StopAndGoController(standin_policy, VEH, wps)  # no switch: the hold's own test
+    plain(0.0, res.obs[:, 0])
+    assert len(plain.passed) == 0
+
+
 def test_transition_odd_track_starts_with_minco(params) -> None:
     """Odd K: the flight starts with a MINCO segment from hover through W_0."""
     wps = np.array([[1.5, 0, 1.0], [3.0, 0.3, 1.1], [4.5, 0.0, 1.0]])

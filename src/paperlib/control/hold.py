@@ -18,7 +18,8 @@ vehicle's bound (:func:`heading_duration`).
 
 With ``hold.handover: overshoot`` the hand-over rule is another: the hold takes only the
 vehicles that would lose the hover. Past the waypoint before the goal (the inner
-controller's own pass switch where it has one), every ``predict_every``-th step predicts
+controller's own pass switch where it has one: ``passed`` of the net, and of the track
+controllers on their last pair), every ``predict_every``-th step predicts
 the net's own closed loop ``predict_s`` ahead from the observation (:func:`net_overshoot`)
 and hands over where, after entering the arrival ball, it would get farther than
 ``overshoot_m`` from the goal (README: Hover hold).

@@ -154,6 +154,16 @@ class StopAndGoController:
         self.net.set_targets(*self._targets())
         return self.net(t, obs)
 
+    @property
+    def passed(self) -> np.ndarray:
+        """(B,) True where the net flies the last pair and its own pass switch counts the
+        pair's first waypoint as passed (the terminal hold's cue: the stop is next); empty
+        before the first call and for a net without the switch (the hold's own test)."""
+        on_last = self.index == len(self.wps) - 2
+        if len(self.net.passed) != len(on_last):  # before the first call, or no switch
+            return np.zeros(0, dtype=bool)
+        return on_last & self.net.passed
+
 
 # --------------------------------------------------------------------------------------
 # MINCO transition phase (paper Sec. II-E)
@@ -452,6 +462,7 @@ class TransitionController:
         self._next_pair = 0
         self._started = False
         self._last_mode = Mode.NET
+        self._last_passed = False  # the net flew the last pair with its first waypoint passed
 
     # ------------------------------------------------------------------ helpers
     def _begin(self, t: float, xh: np.ndarray, thrust: float, via: list[int]) -> None:
@@ -531,7 +542,19 @@ class TransitionController:
             cmd = self.net(t, obs)
         self.predictor.record(cmd)
         self._last_mode = self.mode
+        on_last = self.mode is Mode.NET and self.pair + 2 == len(self.wps)
+        self._last_passed = on_last and bool(self.net.passed.any())
         return cmd
+
+    @property
+    def passed(self) -> np.ndarray:
+        """(1,) True where, at the last call, the net flew the last pair and its own pass
+        switch counted the pair's first waypoint as passed (the terminal hold's cue: only
+        the stop is left; a waypoint missed by the switch is flown again, not cut). Empty
+        for a net without the switch: the hold then applies its own pass test."""
+        if self.net.pass_test is None:
+            return np.zeros(0, dtype=bool)
+        return np.array([self._last_passed])
 
     @property
     def flags(self) -> np.ndarray:
