@@ -12,7 +12,10 @@ least ``v_c^2 / (2 a_max) - d``. Where that exceeds ``hold.check_radius_m``, no 
 could have held the hover from the hand-over: the net arrived too fast.
 
 For the other hover failures it measures how far the hold's stop reference (a quintic,
-thrust within 80 % of the maximum) leaves wp2, against the flown path, and how far a stop
+thrust within 80 % of the maximum) leaves wp2 after arriving (entering the
+``sim.arrival_radius_m`` ball; since 24 December, when the hand-over moved metres before
+wp2: before, the farthest point 0.05 s after the hand-over), against the flown path, and
+how far a stop
 planned to use the whole thrust range would: a three-piece minimum-time MINCO from the
 hand-over state to rest at wp2 (``minco`` settings with ``rho`` 1e4, thrust and tilt
 weights 1e6, no thrust margin), counted where its thrust stays within 2 % of the maximum.
@@ -45,6 +48,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _median(a: np.ndarray) -> float | None:
     return float(np.median(a)) if len(a) else None
+
+
+def past_arrival(path: np.ndarray, goal: np.ndarray, radius: float) -> float:
+    """Largest distance (m) of ``path`` (n, 3) from ``goal`` once it has entered the
+    ``radius`` ball (the hover check's view of a stop); inf if it never enters."""
+    d = np.linalg.norm(path - goal, axis=1)
+    inside = d < radius
+    return float(d[np.argmax(inside) :].max()) if inside.any() else np.inf
 
 
 def main() -> None:
@@ -95,17 +106,17 @@ def main() -> None:
         tail = np.stack([W[i, 1], np.zeros(3), np.zeros(3)])
         traj, info = optimize_time(head, tail, np.zeros((0, 3)), veh, mp)
         minco_s.append(info["solve_s"])
-        tau = np.linspace(0.05, traj.total_time, 200)
+        tau = np.linspace(0.0, traj.total_time, 400)
         ok = thrust_vector(traj.vel(tau), traj.acc(tau), veh)[2].max() <= 1.02 * veh.thrust_max_N
-        far = np.linalg.norm(traj.pos(tau) - W[i, 1], axis=1).max()
+        far = past_arrival(traj.pos(tau), W[i, 1], sp.arrival_radius_m)
         minco_out.append(far if ok else np.inf)
-        # the hold's stop reference: its farthest point from wp2 after 0.05 s, and the flown
+        # the hold's stop reference, and the flown path from the hand-over
         c, T = ctrl.ref.c[i], ctrl.ref.T[i]
-        tau = np.linspace(0.05, T, 100)
+        tau = np.linspace(0.0, T, 400)
         p = hold_mod._derivatives(np.repeat(c[None], len(tau), 0), tau)[0]
-        ref_out.append(np.linalg.norm(p - W[i, 1], axis=1).max())
-        after = res.t >= ctrl.t_hold[i] + 0.05
-        flown_out.append(np.linalg.norm(res.x[i, after][:, quad.P] - W[i, 1], axis=1).max())
+        ref_out.append(past_arrival(p, W[i, 1], sp.arrival_radius_m))
+        after = res.t >= ctrl.t_hold[i]
+        flown_out.append(past_arrival(res.x[i, after][:, quad.P], W[i, 1], sp.arrival_radius_m))
     ref_out, flown_out, minco_out = np.array(ref_out), np.array(flown_out), np.array(minco_out)
     held = arrived & fm.held(r_hover) & handed
     out = {

@@ -150,6 +150,12 @@ def _period_function(vehicle: quad.Vehicle, sim: SimParams) -> Any:
     return ca.Function("period", [x0, T, wc], [ca.horzcat(*xs)])
 
 
+def prepare(vehicle: quad.Vehicle, sim: SimParams) -> None:
+    """Build the single-vehicle integrator of ``vehicle`` and ``sim`` now (tens of ms),
+    so that a time-critical first call (the deploy loop's first prediction) does not."""
+    _period_function(vehicle, sim)
+
+
 def simulate(
     x0: np.ndarray,
     controller: Controller,

@@ -48,6 +48,8 @@ def net_overshoot(
     goal (after the pass), simulated ``horizon_s`` ahead from the (delayed) observation
     with the simulator the net flies (:func:`paperlib.sim.simulate`)."""
 
+    sim.prepare(vehicle, sim_params)  # build the single-vehicle integrator now, not in flight
+
     def predict(obs: np.ndarray, goal: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
         hd = None if heading is None else np.stack([heading, heading], axis=1)
         inner = WNCNetController(policy, vehicle, goal, goal, headings=hd, pass_radius_m=None)

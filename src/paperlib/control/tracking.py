@@ -174,6 +174,8 @@ class DelayPredictor:
         self.veh, self.period = vehicle, period_s
         self.steps = round(delay_s / period_s)  #: control periods predicted over
         self._past: deque[np.ndarray] = deque(maxlen=max(self.steps, 1))
+        if self.steps:  # build the single-vehicle roll-forward now, not at the first tick
+            _delay_function(vehicle, self.steps, period_s / self.SUBSTEPS, self.SUBSTEPS)
 
     @classmethod
     def from_params(
