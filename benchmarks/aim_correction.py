@@ -16,8 +16,6 @@ does (``paperlib.numerics``; it restarts itself with them). Writes
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import time
 from collections.abc import Callable
 from functools import partial
@@ -34,9 +32,9 @@ from paperlib.control.hold import TerminalHold
 from paperlib.control.wncnet import WNCNetController
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint
 from paperlib.evaluation.sim_compare import flight_summary
-from paperlib.policy.export import CHECKPOINT, load_policy
+from paperlib.policy.export import load_policy
 from paperlib.sim import SimResult
-from planner import machine, median_s, pinned, restart_pinned
+from planner import median_s, provenance, restart_pinned, write_result
 from wp1_loops import first_approach
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,12 +144,9 @@ def main() -> None:
             {**run(P, model, stage_tasks, aim), "tick_us_one_vehicle": tick_us(P, model, aim)}
             for aim in aims
         ],
-        "pinned": pinned(),
-        "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
-        "machine": machine(),
+        **provenance(model),
     }
-    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    write_result(out, a.out)
 
 
 if __name__ == "__main__":

@@ -18,8 +18,6 @@ kernel's numerical pins (it restarts itself with them). Writes
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +27,8 @@ from aim_correction import fly_held_out
 from paperlib import config, quad
 from paperlib.control.hold import net_overshoot
 from paperlib.control.wncnet import WNCNetController
-from paperlib.policy.export import CHECKPOINT, load_policy
-from planner import machine, median_s, pinned, restart_pinned
+from paperlib.policy.export import load_policy
+from planner import median_s, provenance, restart_pinned, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -74,12 +72,9 @@ def main() -> None:
         "overshoot_rule": [flown(handover="overshoot", overshoot_m=m) for m in a.overshoot_m],
         "predict_s": [flown(handover="overshoot", predict_s=s) for s in a.predict_s],
         "predict_ms_one_vehicle": predict_ms(P, model),
-        "pinned": pinned(),
-        "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
-        "machine": machine(),
+        **provenance(model),
     }
-    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    write_result(out, a.out)
 
 
 if __name__ == "__main__":

@@ -82,6 +82,22 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
 
 
+def provenance(model: str | Path) -> dict[str, object]:
+    """What a net benchmark's result is of: the pins, the net's checkpoint hash, the machine."""
+    import hashlib
+
+    from paperlib.policy.export import CHECKPOINT
+
+    digest = hashlib.sha256((Path(model) / CHECKPOINT).read_bytes()).hexdigest()
+    return {"pinned": pinned(), "model_sha256": digest, "machine": machine()}
+
+
+def write_result(out: dict, path: str | Path) -> None:
+    """Write a benchmark's result ``out`` as JSON to ``path`` and print it."""
+    Path(path).write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(out, indent=2))
+
+
 def _optimal_times(args: tuple[str, list[int], float]) -> list[float]:
     params_path, indices, min_leg = args
     P = config.load(params_path)

@@ -18,7 +18,6 @@ with them), so the plain run gives the stage's own flights. Writes
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from functools import partial
 from pathlib import Path
@@ -32,8 +31,7 @@ from paperlib import config, quad, sim
 from paperlib.config import SimParams
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.evaluation.metrics import FlightMetrics
-from paperlib.policy.export import CHECKPOINT
-from planner import machine, pinned, restart_pinned
+from planner import provenance, restart_pinned, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -182,12 +180,9 @@ def main() -> None:
         "plain": plain,
         "hover_losses_plain": hover_losses(res, fm, wp2, P),
         "corrected": runs,
-        "pinned": pinned(),
-        "model_sha256": hashlib.sha256((model / CHECKPOINT).read_bytes()).hexdigest(),
-        "machine": machine(),
+        **provenance(model),
     }
-    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
-    print(json.dumps(out, indent=2))
+    write_result(out, a.out)
 
 
 if __name__ == "__main__":
