@@ -127,7 +127,7 @@ hold:                           # terminal hover hold: the tracking controller t
   handover: overshoot           # radius: within radius_m (above; loses hovers the net holds, README); overshoot: where the net's own closed loop, predicted, would overshoot (README: Hover hold)
   overshoot_m: 0.27             # overshoot: hand over where the predicted largest distance after the arrival exceeds this, m
   predict_s: 0.8                # overshoot: the prediction's length, s
-  predict_every: 5              # overshoot: predict at every n-th control step (a prediction for one vehicle costs 27-65 ms here, README)
+  predict_every: 5              # overshoot: start a prediction every n-th control step, run a share of it per step over n steps (the deploy tick: 17 of its 81 steps, README)
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s

@@ -215,11 +215,11 @@ def _fly(ctrl, t_max: float = 4.0):
 
 
 def _overshoot_hold(policy) -> TerminalHold:
-    from paperlib.control.hold import net_overshoot
+    from paperlib.control.hold import NetOvershoot
     from paperlib.control.wncnet import WNCNetController
 
     net = WNCNetController(policy, VEH, WP1, WP2)
-    predict = net_overshoot(policy, VEH, SP, OVERSHOOT.predict_s)
+    predict = NetOvershoot(policy, VEH, SP, OVERSHOOT.predict_s)
     return TerminalHold(
         net, VEH, WP2, WP1, OVERSHOOT, P.tracking, SP.control_period_s, overshoot=predict
     )
@@ -250,19 +250,68 @@ def test_overshoot_handover_leaves_a_net_that_holds_alone() -> None:
 
 
 def test_the_predicted_overshoot_is_the_flown_one() -> None:
-    from paperlib.control.hold import net_overshoot
+    from paperlib.control.hold import NetOvershoot
     from paperlib.control.wncnet import WNCNetController
 
     x = quad.hover_state(np.array([3.0, 0.0, 1.0]))
     x[quad.V] = [3.0, 0.0, 0.0]
     obs = np.r_[x, VEH.hover_thrust_N][None]
-    far = net_overshoot(underdamped, VEH, SP, 1.0)(obs, WP2[None], None)[0]
+    far = NetOvershoot(underdamped, VEH, SP, 1.0)(obs, WP2[None], None)[0]
     inner = WNCNetController(underdamped, VEH, WP2, WP2, pass_radius_m=None)
     flown = sim.simulate(x, inner, VEH, SP, 1.0, thrust0=VEH.hover_thrust_N)
     d = np.linalg.norm(flown.x[0, :, :3] - WP2, axis=1)
     after = np.argmax(d < SP.arrival_radius_m)
     assert far == pytest.approx(d[after:].max(), abs=1e-9) and far > 0.4
-    assert net_overshoot(underdamped, VEH, SP, 0.05)(obs, WP2[None], None)[0] == 0.0  # not there
+    assert NetOvershoot(underdamped, VEH, SP, 0.05)(obs, WP2[None], None)[0] == 0.0  # not there
+
+
+def test_a_prediction_advanced_in_shares_gives_the_whole_ones_verdict() -> None:
+    from paperlib.control.hold import NetOvershoot
+
+    x = quad.hover_state(np.array([3.0, 0.0, 1.0]))
+    x[quad.V] = [3.0, 0.0, 0.0]
+    obs = np.r_[x, VEH.hover_thrust_N][None]
+    predict = NetOvershoot(underdamped, VEH, SP, 1.0)
+    run = predict.start(obs, WP2[None], None)
+    assert run.steps == 101
+    shares = [run.advance(20) for _ in range(6)]
+    assert all(v is None for v in shares[:5])  # 100 of the 101 instants
+    np.testing.assert_array_equal(shares[5], predict(obs, WP2[None], None))
+
+
+class Counted:
+    """``underdamped``, counting its calls (the net's cost in a control step)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        return underdamped(x)
+
+
+def test_the_overshoot_prediction_is_spread_over_predict_every_steps() -> None:
+    """No control step runs more than its share of a prediction (the deploy loop's
+    deadline), and the hand-over comes ``predict_every - 1`` steps after the prediction
+    started (at a multiple of ``predict_every``)."""
+    net, every = Counted(), OVERSHOOT.predict_every
+    ctrl = _overshoot_hold(net)
+    steps = round(OVERSHOOT.predict_s / SP.control_period_s) + 1
+    calls = []
+
+    def counting(t: float, obs: np.ndarray) -> np.ndarray:
+        before = net.calls
+        cmd = ctrl(t, obs)
+        calls.append(net.calls - before)
+        return cmd
+
+    sim.simulate(quad.hover_state(START), counting, VEH, SP, 4.0)
+    assert ctrl.held[0]
+    assert max(calls) <= -(-steps // every) + 1  # a share and the flying net's own call
+    assert max(calls) > 2  # predictions did run
+    k_hold = round(ctrl.t_hold[0] / SP.control_period_s)
+    assert (k_hold - (every - 1)) % every == 0
+    assert sum(calls[k_hold - every + 1 : k_hold + 1]) >= steps  # one whole prediction
 
 
 def test_overshoot_handover_without_a_predictor_is_refused() -> None:

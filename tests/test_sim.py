@@ -205,6 +205,28 @@ def test_batch_equals_single(thrust_tau_s, delay_s):
     assert np.ptp(batch.positions) > 0.1  # it actually moved
 
 
+@pytest.mark.parametrize("B", [1, quad.SMALL_BATCH + 1])
+def test_rollout_in_steps_is_the_whole_run(B):
+    """A run advanced a few control instants at a time (a prediction spread over deploy
+    ticks) is :func:`simulate`'s run bit for bit, and ends where ``stop`` ends it."""
+    rng = np.random.default_rng(2)
+    x0 = np.stack([quad.hover_state(rng.normal(size=3)) for _ in range(B)])
+    x0[:, 3:6] = rng.normal(size=(B, 3))
+    params = sim_params(thrust_tau_s=0.02, delay_s=0.015)
+
+    def stop(t, x):
+        return np.full(len(x), t >= 0.42)
+
+    whole = sim.simulate(x0, feedback, VEH, params, 1.0, stop=stop, thrust0=2.0)
+    run = sim.Rollout(x0, feedback, VEH, params, 1.0, stop=stop, thrust0=2.0)
+    chunks = [run.advance(7) for _ in range(9)]
+    assert chunks[:6] == [False] * 6 and all(chunks[6:])  # 43 instants: done in the 7th
+    part = run.result()
+    assert len(part.t) == len(whole.t) == 43
+    for name in ("t", "x", "thrust", "cmd", "obs"):
+        np.testing.assert_array_equal(getattr(part, name), getattr(whole, name), name)
+
+
 # ------------------------------------------------------------------------------ limits
 
 

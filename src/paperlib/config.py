@@ -250,7 +250,7 @@ class HoldParams(_Section):
     handover: Literal["radius", "overshoot"]
     overshoot_m: PosFloat  #: "overshoot": largest predicted distance after the arrival, m
     predict_s: PosFloat  #: "overshoot": prediction length, s
-    predict_every: Annotated[int, Field(ge=1), Strict()]  #: "overshoot": predict every n-th step
+    predict_every: Annotated[int, Field(ge=1), Strict()]  #: "overshoot": one per n steps, over n
 
 
 class TransitionParams(_Section):

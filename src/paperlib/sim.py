@@ -156,6 +156,120 @@ def prepare(vehicle: quad.Vehicle, sim: SimParams) -> None:
     _period_function(vehicle, sim)
 
 
+class Rollout:
+    """A closed-loop run of :func:`simulate`, advanced a few control instants at a time
+    (a prediction spread over the ticks of a real-time loop: the same bits as one call).
+
+    The arguments are those of :func:`simulate`; :meth:`advance` runs the next control
+    instants, :attr:`done` says the run is over, :meth:`result` gives what it recorded.
+    """
+
+    def __init__(
+        self,
+        x0: np.ndarray,
+        controller: Controller,
+        vehicle: quad.Vehicle,
+        sim: SimParams,
+        t_max: float,
+        stop: Callable[[float, np.ndarray], np.ndarray] | None = None,
+        thrust0: float | np.ndarray | None = None,
+    ) -> None:
+        x = quad.check_state(np.atleast_2d(np.asarray(x0, dtype=float)), "x0").copy()
+        if x.ndim != 2:
+            raise ValueError(f"x0 must have shape (B, 13) or (13,), got {np.shape(x0)}")
+        if not (np.isfinite(t_max) and t_max >= 0):
+            raise ValueError(f"t_max must be finite and >= 0, got {t_max}")
+        B = x.shape[0]
+        self.n_sub = _steps(sim.control_period_s, sim.dt_s, "control_period_s")
+        n_delay = _steps(sim.delay_s, sim.dt_s, "delay_s")
+        if self.n_sub < 1:
+            raise ValueError(
+                f"sim.control_period_s ({sim.control_period_s}) is below dt_s ({sim.dt_s})"
+            )
+        #: control instants of the whole run (fewer if ``stop`` ends it)
+        self.n_ctrl = int(np.floor(t_max / sim.control_period_s + 1e-9)) + 1
+
+        T0 = vehicle.hover_thrust_N if thrust0 is None else thrust0
+        thrust = np.broadcast_to(np.asarray(T0, dtype=float), (B,)).copy()
+        if not np.all(np.isfinite(thrust)):
+            raise ValueError(f"thrust0 must be finite, got {T0}")
+        self.x, self.thrust = x, thrust
+        self.controller, self.veh, self.sim, self.stop = controller, vehicle, sim, stop
+        self.lag, self.lag_mean = _thrust_lag(sim)
+        self.period = _period_function(vehicle, sim) if B <= quad.SMALL_BATCH else None
+        # history[0] is the observation of d seconds ago once the current one is appended.
+        self.history: deque[np.ndarray] = deque([self._observe()] * n_delay, maxlen=n_delay + 1)
+        self.rec_x = np.empty((B, self.n_ctrl, quad.NX))
+        self.rec_T = np.empty((B, self.n_ctrl))
+        self.rec_cmd = np.empty((B, self.n_ctrl, 4))
+        self.rec_obs = np.empty((B, self.n_ctrl, NOBS))
+        self.k = 0  #: control instants run so far
+        self.done = self.n_ctrl == 0
+
+    def _observe(self) -> np.ndarray:
+        return np.concatenate([self.x, self.thrust[:, None]], axis=1)
+
+    def advance(self, n: int) -> bool:
+        """Run the next ``n`` control instants (fewer where the run ends); True once done."""
+        for _ in range(n):
+            if self.done:
+                break
+            self._instant()
+        return self.done
+
+    def _instant(self) -> None:
+        veh, k = self.veh, self.k
+        t = k * self.sim.control_period_s
+        self.history.append(self._observe())
+        obs = self.history[0].copy()
+        cmd = np.asarray(self.controller(t, obs.copy()), dtype=float)
+        B = len(self.x)
+        if cmd.shape != (B, 4):
+            raise ValueError(f"controller at t={t:.4f} s returned shape {cmd.shape}, want {(B, 4)}")
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError(f"controller at t={t:.4f} s returned a non-finite command")
+        T_c = np.clip(cmd[:, 0], veh.thrust_min_N, veh.thrust_max_N)
+        w_max = np.asarray(veh.omega_max_rad_s)
+        w_c = np.clip(cmd[:, 1:], -w_max, w_max)
+        self.rec_x[:, k], self.rec_T[:, k], self.rec_obs[:, k] = self.x, self.thrust, obs
+        self.rec_cmd[:, k, 0], self.rec_cmd[:, k, 1:] = T_c, w_c
+        self.k = k + 1
+        if self.k == self.n_ctrl or (self.stop is not None and np.all(self.stop(t, self.x.copy()))):
+            self.done = True
+            return
+        x, thrust, lag, lag_mean, n_sub = self.x, self.thrust, self.lag, self.lag_mean, self.n_sub
+        if self.period is not None:  # the same steps, the states in one CasADi call per vehicle
+            ts, T_steps = np.empty((B, n_sub)), np.empty((B, n_sub))
+            for i in range(n_sub):  # the thrust lag does not depend on the state
+                T_steps[:, i] = T_c + (thrust - T_c) * lag_mean
+                ts[:, i] = thrust = T_c + (thrust - T_c) * lag
+            xs = np.stack([np.asarray(self.period(x[b], T_steps[b], w_c[b])) for b in range(B)])
+            for i in range(n_sub - 1):
+                self.history.append(np.concatenate([xs[:, :, i], ts[:, i : i + 1]], axis=1))
+            self.x, self.thrust = xs[:, :, -1].copy(), ts[:, -1].copy()
+            return
+        for i in range(n_sub):
+            if i > 0:
+                self.x, self.thrust = x, thrust
+                self.history.append(self._observe())
+            tau = rate_loop_torque(w_c, x[:, quad.W], veh, self.sim)
+            T_step = T_c + (thrust - T_c) * lag_mean
+            x = quad.rk4_numpy(
+                x, np.concatenate([T_step[:, None], tau], axis=1), self.sim.dt_s, veh
+            )
+            x[:, quad.Q] /= np.linalg.norm(x[:, quad.Q], axis=1, keepdims=True)
+            thrust = T_c + (thrust - T_c) * lag
+        self.x, self.thrust = x, thrust
+
+    def result(self) -> SimResult:
+        """What the run recorded so far (all of it once :attr:`done`)."""
+        K = self.k
+        t_rec = np.arange(K) * self.sim.control_period_s
+        return SimResult(
+            t_rec, self.rec_x[:, :K], self.rec_T[:, :K], self.rec_cmd[:, :K], self.rec_obs[:, :K]
+        )
+
+
 def simulate(
     x0: np.ndarray,
     controller: Controller,
@@ -182,76 +296,9 @@ def simulate(
     -------
     SimResult with leading batch axis ``B`` (also for a (13,) ``x0``).
     """
-    x = quad.check_state(np.atleast_2d(np.asarray(x0, dtype=float)), "x0").copy()
-    if x.ndim != 2:
-        raise ValueError(f"x0 must have shape (B, 13) or (13,), got {np.shape(x0)}")
-    if not (np.isfinite(t_max) and t_max >= 0):
-        raise ValueError(f"t_max must be finite and >= 0, got {t_max}")
-    B = x.shape[0]
-    dt = sim.dt_s
-    n_sub = _steps(sim.control_period_s, dt, "control_period_s")
-    n_delay = _steps(sim.delay_s, dt, "delay_s")
-    if n_sub < 1:
-        raise ValueError(f"sim.control_period_s ({sim.control_period_s}) is below dt_s ({dt})")
-    n_ctrl = int(np.floor(t_max / sim.control_period_s + 1e-9)) + 1
-
-    T0 = vehicle.hover_thrust_N if thrust0 is None else thrust0
-    thrust = np.broadcast_to(np.asarray(T0, dtype=float), (B,)).copy()
-    if not np.all(np.isfinite(thrust)):
-        raise ValueError(f"thrust0 must be finite, got {T0}")
-
-    w_max = np.asarray(vehicle.omega_max_rad_s)
-    lag, lag_mean = _thrust_lag(sim)
-    period = _period_function(vehicle, sim) if B <= quad.SMALL_BATCH else None
-
-    def observe() -> np.ndarray:
-        return np.concatenate([x, thrust[:, None]], axis=1)
-
-    # history[0] is the observation of d seconds ago once the current one is appended.
-    history: deque[np.ndarray] = deque([observe()] * n_delay, maxlen=n_delay + 1)
-
-    rec_x = np.empty((B, n_ctrl, quad.NX))
-    rec_T = np.empty((B, n_ctrl))
-    rec_cmd = np.empty((B, n_ctrl, 4))
-    rec_obs = np.empty((B, n_ctrl, NOBS))
-    K = n_ctrl
-    for k in range(n_ctrl):
-        t = k * sim.control_period_s
-        history.append(observe())
-        obs = history[0].copy()
-        cmd = np.asarray(controller(t, obs.copy()), dtype=float)
-        if cmd.shape != (B, 4):
-            raise ValueError(f"controller at t={t:.4f} s returned shape {cmd.shape}, want {(B, 4)}")
-        if not np.all(np.isfinite(cmd)):
-            raise ValueError(f"controller at t={t:.4f} s returned a non-finite command")
-        T_c = np.clip(cmd[:, 0], vehicle.thrust_min_N, vehicle.thrust_max_N)
-        w_c = np.clip(cmd[:, 1:], -w_max, w_max)
-        rec_x[:, k], rec_T[:, k], rec_obs[:, k] = x, thrust, obs
-        rec_cmd[:, k, 0], rec_cmd[:, k, 1:] = T_c, w_c
-        if k == n_ctrl - 1 or (stop is not None and np.all(stop(t, x.copy()))):
-            K = k + 1
-            break
-        if period is not None:  # the same steps, the states in one CasADi call per vehicle
-            ts, T_steps = np.empty((B, n_sub)), np.empty((B, n_sub))
-            for i in range(n_sub):  # the thrust lag does not depend on the state
-                T_steps[:, i] = T_c + (thrust - T_c) * lag_mean
-                ts[:, i] = thrust = T_c + (thrust - T_c) * lag
-            xs = np.stack([np.asarray(period(x[b], T_steps[b], w_c[b])) for b in range(B)])
-            for i in range(n_sub - 1):
-                history.append(np.concatenate([xs[:, :, i], ts[:, i : i + 1]], axis=1))
-            x, thrust = xs[:, :, -1].copy(), ts[:, -1].copy()
-            continue
-        for i in range(n_sub):
-            if i > 0:
-                history.append(observe())
-            tau = rate_loop_torque(w_c, x[:, quad.W], vehicle, sim)
-            T_step = T_c + (thrust - T_c) * lag_mean
-            x = quad.rk4_numpy(x, np.concatenate([T_step[:, None], tau], axis=1), dt, vehicle)
-            x[:, quad.Q] /= np.linalg.norm(x[:, quad.Q], axis=1, keepdims=True)
-            thrust = T_c + (thrust - T_c) * lag
-
-    t_rec = np.arange(K) * sim.control_period_s
-    return SimResult(t_rec, rec_x[:, :K], rec_T[:, :K], rec_cmd[:, :K], rec_obs[:, :K])
+    run = Rollout(x0, controller, vehicle, sim, t_max, stop, thrust0)
+    run.advance(run.n_ctrl)
+    return run.result()
 
 
 # --------------------------------------------------------------------------------------

@@ -19,15 +19,14 @@ vehicle's bound (:func:`heading_duration`).
 With ``hold.handover: overshoot`` the hand-over rule is another: the hold takes only the
 vehicles that would lose the hover. Past the waypoint before the goal (the inner
 controller's own pass switch where it has one: ``passed`` of the net, and of the track
-controllers on their last pair), every ``predict_every``-th step predicts
-the net's own closed loop ``predict_s`` ahead from the observation (:func:`net_overshoot`)
-and hands over where, after entering the arrival ball, it would get farther than
+controllers on their last pair), every ``predict_every``-th step starts a prediction of
+the net's own closed loop ``predict_s`` ahead from the observation (:class:`NetOvershoot`),
+run a share per step over ``predict_every`` steps (a deploy tick's budget), and then
+hands over where, after entering the arrival ball, it would get farther than
 ``overshoot_m`` from the goal (README: Hover hold).
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import numpy as np
 
@@ -36,32 +35,53 @@ from paperlib.config import HoldParams, SimParams, TrackingParams
 from paperlib.control.tracking import RefSample, TrackingController, acceleration
 from paperlib.control.wncnet import Policy, WNCNetController
 
-#: (obs (n, 14), goals (n, 3), final headings (n,) or None) -> (n,) the largest distance
-#: to the goal after entering the arrival ball, predicted (0: not arriving in the horizon)
-Overshoot = Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]
 
+class OvershootRun:
+    """One prediction of :class:`NetOvershoot` in progress: the net's closed loop
+    (:class:`paperlib.sim.Rollout`) advanced a few control instants at a time."""
 
-def net_overshoot(
-    policy: Policy, vehicle: quad.Vehicle, sim_params: SimParams, horizon_s: float
-) -> Overshoot:
-    """The :data:`Overshoot` predictor of a net: its closed loop with both targets at the
-    goal (after the pass), simulated ``horizon_s`` ahead from the (delayed) observation
-    with the simulator the net flies (:func:`paperlib.sim.simulate`)."""
+    def __init__(self, rollout: sim.Rollout, goal: np.ndarray, arrival_radius_m: float) -> None:
+        self.rollout, self.goal, self.radius = rollout, goal, arrival_radius_m
+        self.steps = rollout.n_ctrl  #: control instants of the whole prediction
 
-    sim.prepare(vehicle, sim_params)  # build the single-vehicle integrator now, not in flight
-
-    def predict(obs: np.ndarray, goal: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
-        hd = None if heading is None else np.stack([heading, heading], axis=1)
-        inner = WNCNetController(policy, vehicle, goal, goal, headings=hd, pass_radius_m=None)
-        r = sim.simulate(
-            obs[:, : quad.NX], inner, vehicle, sim_params, horizon_s, thrust0=obs[:, quad.NX]
-        )
-        d = np.linalg.norm(r.x[:, :, quad.P] - goal[:, None], axis=-1)
-        inside = d < sim_params.arrival_radius_m
+    def advance(self, n: int) -> np.ndarray | None:
+        """Run ``n`` more control instants; once the horizon is done, (n,) the largest
+        distance to the goal after entering the arrival ball (0: not arriving), else None."""
+        if not self.rollout.advance(n):
+            return None
+        x = self.rollout.result().x
+        d = np.linalg.norm(x[:, :, quad.P] - self.goal[:, None], axis=-1)
+        inside = d < self.radius
         after = np.arange(d.shape[1])[None] >= np.argmax(inside, axis=1)[:, None]
         return np.where(inside.any(axis=1), np.where(after, d, 0.0).max(axis=1), 0.0)
 
-    return predict
+
+class NetOvershoot:
+    """The overshoot predictor of a net: its closed loop with both targets at the goal
+    (after the pass), simulated ``horizon_s`` ahead from the (delayed) observation with
+    the simulator the net flies (:class:`paperlib.sim.Rollout`)."""
+
+    def __init__(
+        self, policy: Policy, vehicle: quad.Vehicle, sim_params: SimParams, horizon_s: float
+    ) -> None:
+        self.policy, self.veh, self.sp, self.horizon_s = policy, vehicle, sim_params, horizon_s
+        sim.prepare(vehicle, sim_params)  # build the single-vehicle integrator now, not in flight
+
+    def start(self, obs: np.ndarray, goal: np.ndarray, heading: np.ndarray | None) -> OvershootRun:
+        """The prediction from observations ``obs`` (n, 14) to goals (n, 3), final headings
+        (n,) or None; nothing is simulated before :meth:`OvershootRun.advance`."""
+        hd = None if heading is None else np.stack([heading, heading], axis=1)
+        inner = WNCNetController(self.policy, self.veh, goal, goal, headings=hd, pass_radius_m=None)
+        x0, thrust0 = obs[:, : quad.NX], obs[:, quad.NX]
+        run = sim.Rollout(x0, inner, self.veh, self.sp, self.horizon_s, thrust0=thrust0)
+        return OvershootRun(run, goal, self.sp.arrival_radius_m)
+
+    def __call__(self, obs: np.ndarray, goal: np.ndarray, heading: np.ndarray | None) -> np.ndarray:
+        """The whole prediction at once: (n,) the largest distance after the arrival."""
+        run = self.start(obs, goal, heading)
+        far = run.advance(run.steps)
+        assert far is not None
+        return far
 
 
 def stop_polynomial(head: np.ndarray, goal: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -191,7 +211,7 @@ class TerminalHold:
     control_period_s : controller period, s.
     heading : (), or (B,) heading to turn to in the hold, rad (None: keep the heading
         of the hand-over).
-    overshoot : the predictor of ``hold.handover: overshoot`` (:func:`net_overshoot`);
+    overshoot : the predictor of ``hold.handover: overshoot`` (:class:`NetOvershoot`);
         required by that rule, unused by the other.
 
     Attributes
@@ -211,10 +231,10 @@ class TerminalHold:
         tracking: TrackingParams,
         control_period_s: float,
         heading: np.ndarray | float | None = None,
-        overshoot: Overshoot | None = None,
+        overshoot: NetOvershoot | None = None,
     ) -> None:
         if hold.handover == "overshoot" and overshoot is None:
-            raise ValueError("hold.handover 'overshoot' needs a predictor (net_overshoot)")
+            raise ValueError("hold.handover 'overshoot' needs a predictor (NetOvershoot)")
         self.inner, self.veh, self.hp, self.overshoot = inner, vehicle, hold, overshoot
         self._steps = 0  #: calls so far (``predict_every``)
         self.heading = None if heading is None else np.atleast_1d(np.asarray(heading, float))
@@ -236,6 +256,8 @@ class TerminalHold:
         self.t_hold = np.zeros(0)
         self.flags = np.zeros(0, dtype=bool)
         self._thrust: np.ndarray | None = None
+        self._run: OvershootRun | None = None  #: the overshoot prediction in progress
+        self._cand = np.zeros(0, dtype=int)  #: the vehicles it predicts
 
     @classmethod
     def for_track(
@@ -247,7 +269,7 @@ class TerminalHold:
         hold: HoldParams,
         tracking: TrackingParams,
         control_period_s: float,
-        overshoot: Overshoot | None = None,
+        overshoot: NetOvershoot | None = None,
     ) -> TerminalHold:
         """The hold at the last of ``points`` (K, 3), flown from ``start`` (3,) through them."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
@@ -265,30 +287,43 @@ class TerminalHold:
         self.ref = self.tracker.ref = StopReference(np.broadcast_to(self.goal, (n, 3)).copy())
         self.held = np.zeros(n, dtype=bool)
         self.passed = np.zeros(n, dtype=bool)
+        self._run = None
         self.left = np.zeros(n, dtype=bool)
         self.t_hold = np.full(n, np.nan)
 
     def _overshooting(
         self, obs: np.ndarray, x: np.ndarray, dist: np.ndarray, finite: np.ndarray
     ) -> np.ndarray:
-        """(B,) the vehicles the ``overshoot`` rule hands over now: past the waypoint
-        before the goal, within reach of the goal in ``predict_s``, predicted to get
-        farther than ``overshoot_m`` from it after arriving."""
+        """(B,) the vehicles the ``overshoot`` rule hands over now.
+
+        Every ``predict_every``-th step with no prediction in progress starts one for the
+        vehicles past the waypoint before the goal, within reach of the goal in
+        ``predict_s``; it runs over this and the next ``predict_every - 1`` steps (a share
+        of it per step, as a real-time loop can afford) and then hands over those it
+        predicts farther than ``overshoot_m`` from the goal after arriving.
+        """
         new = np.zeros(len(obs), dtype=bool)
-        if self._steps % self.hp.predict_every:
-            return new
-        passed = getattr(self.inner, "passed", None)  # the net's own pass switch
-        if passed is None or len(passed) != len(obs):
-            passed = self.passed
-        reach = np.linalg.norm(x[:, quad.V], axis=1) * self.hp.predict_s + self.hp.check_radius_m
-        with np.errstate(invalid="ignore"):
-            cand = np.flatnonzero(passed & self.passed & finite & ~self.held & (dist < reach))
-        if len(cand) and self.overshoot is not None:
-            hd = None
-            if self.heading is not None:
-                hd = np.broadcast_to(self.heading, (len(obs),))[cand]
-            far = self.overshoot(obs[cand], self.ref.goal[cand], hd)
-            new[cand[far > self.hp.overshoot_m]] = True
+        every = self.hp.predict_every
+        if self._run is None and self._steps % every == 0 and self.overshoot is not None:
+            passed = getattr(self.inner, "passed", None)  # the net's own pass switch
+            if passed is None or len(passed) != len(obs):
+                passed = self.passed
+            reach = np.linalg.norm(x[:, quad.V], axis=1) * self.hp.predict_s
+            reach += self.hp.check_radius_m
+            with np.errstate(invalid="ignore"):
+                cand = np.flatnonzero(passed & self.passed & finite & ~self.held & (dist < reach))
+            if len(cand):
+                hd = None
+                if self.heading is not None:
+                    hd = np.broadcast_to(self.heading, (len(obs),))[cand]
+                self._run = self.overshoot.start(obs[cand], self.ref.goal[cand], hd)
+                self._cand = cand
+        if self._run is not None:
+            far = self._run.advance(-(-self._run.steps // every))
+            if far is not None:
+                new[self._cand[far > self.hp.overshoot_m]] = True
+                new &= finite & ~self.held
+                self._run = None
         return new
 
     def __call__(self, t: float, obs: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ import pandas as pd
 
 from paperlib import quad
 from paperlib.config import Params, SimParams
-from paperlib.control.hold import TerminalHold, net_overshoot
+from paperlib.control.hold import NetOvershoot, TerminalHold
 from paperlib.control.transition import TransitionController
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.deploy import frames
@@ -181,7 +181,7 @@ class Deployment:
         if P.hold.enabled:
             over = None
             if P.hold.handover == "overshoot":
-                over = net_overshoot(policy, veh, sim_params(), P.hold.predict_s)
+                over = NetOvershoot(policy, veh, sim_params(), P.hold.predict_s)
             ctrl = self.hold = TerminalHold.for_track(
                 ctrl, veh, track.start, track.points, P.hold, tracking, s.period_s, over
             )

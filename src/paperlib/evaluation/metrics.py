@@ -21,7 +21,7 @@ import numpy as np
 
 from paperlib import quad, sim
 from paperlib.config import HoldParams, SimParams, TrackingParams
-from paperlib.control.hold import TerminalHold, net_overshoot
+from paperlib.control.hold import NetOvershoot, TerminalHold
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.planning import Trajectory
 
@@ -133,7 +133,7 @@ def fly_two_waypoint(
         final = None if headings is None else np.asarray(headings, dtype=float)[..., -1]
         over = None
         if hold.handover == "overshoot":
-            over = net_overshoot(policy, veh, sp, hold.predict_s)
+            over = NetOvershoot(policy, veh, sp, hold.predict_s)
         ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s, final, over)
     arrived_at = np.full(len(x0), np.inf)
 

@@ -28,7 +28,7 @@ import pandas as pd
 
 from paperlib import quad, sim
 from paperlib.config import Params, SimParams
-from paperlib.control.hold import TerminalHold, net_overshoot
+from paperlib.control.hold import NetOvershoot, TerminalHold
 from paperlib.control.moving import MovingWaypointController
 from paperlib.control.tracking import MincoReference, TrackingController, TrajectoryReference
 from paperlib.control.transition import StopAndGoController, TransitionController
@@ -113,7 +113,7 @@ def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams, policy: Policy | 
     veh = P.vehicle.to_vehicle()
     over = None
     if P.hold.handover == "overshoot" and policy is not None:
-        over = net_overshoot(policy, veh, sp, P.hold.predict_s)
+        over = NetOvershoot(policy, veh, sp, P.hold.predict_s)
     return TerminalHold.for_track(
         ctrl, veh, task.start, task.waypoints, P.hold, P.tracking, sp.control_period_s, over
     )
