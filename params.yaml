@@ -125,9 +125,9 @@ hold:                           # terminal hover hold: the tracking controller t
   check_radius_m: 0.3           # (every stage reports it, with and without the hold), m
   yaw_rate_share: 0.9           # turn to a desired final heading at this share of the yaw-rate bound (0.5: 27 of 191 heading flights ended > 10 deg off, README)
   handover: overshoot           # radius: within radius_m (above; loses hovers the net holds, README); overshoot: where the net's own closed loop, predicted, would overshoot (README: Hover hold)
-  overshoot_m: 0.27             # overshoot: hand over where the predicted largest distance after the arrival exceeds this, m
-  predict_s: 0.8                # overshoot: the prediction's length, s
-  predict_every: 5              # overshoot: start a prediction every n-th control step, run a share of it per step over n steps (the deploy tick: 17 of its 81 steps, README)
+  overshoot_m: 0.3              # overshoot: hand over where the predicted largest distance after the arrival exceeds this, m (these three chosen on validation tasks: benchmarks/hold_tuning.py)
+  predict_s: 1.0                # overshoot: the prediction's length, s
+  predict_every: 4              # overshoot: start a prediction every n-th control step, run a share of it per step over n steps (the deploy tick: 26 of its 101 steps, README)
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s

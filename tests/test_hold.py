@@ -317,3 +317,50 @@ def test_the_overshoot_prediction_is_spread_over_predict_every_steps() -> None:
 def test_overshoot_handover_without_a_predictor_is_refused() -> None:
     with pytest.raises(ValueError, match="overshoot"):
         TerminalHold(overshooter(), VEH, WP2, WP1, OVERSHOOT, P.tracking, SP.control_period_s)
+
+
+def test_a_batch_predicts_nothing_for_a_flight_whose_window_is_over(monkeypatch) -> None:
+    """``fly_two_waypoint`` retires a vehicle from the hold's predictions ``settle_s``
+    after its arrival while a longer flight beside it is still predicted, and every
+    metric is that of the same batch predicted to its end."""
+    from paperlib.control.hold import NetOvershoot
+    from paperlib.evaluation.metrics import fly_two_waypoint
+    from test_transition import standin_policy
+
+    side = np.array([0.0, 1.0, 0.0])  # the second flight: beside the first and 8 m longer
+    starts = np.stack([START, START + side - [8.0, 0.0, 0.0]])
+    wp1, wp2 = np.stack([WP1, WP1 + side]), np.stack([WP2, WP2 + side])
+    now, started = [0.0], []  # the time of the hold's call; (time, goals) of predictions
+    call, start = TerminalHold.__call__, NetOvershoot.start
+
+    def timed(self, t, obs):
+        now[0] = t
+        return call(self, t, obs)
+
+    def spied(self, obs, goal, heading):
+        started.append((now[0], goal.copy()))
+        return start(self, obs, goal, heading)
+
+    monkeypatch.setattr(TerminalHold, "__call__", timed)
+    monkeypatch.setattr(NetOvershoot, "start", spied)
+
+    def fly():
+        started.clear()
+        _, fm, ctrl = fly_two_waypoint(
+            standin_policy, starts, wp1, wp2, VEH, SP, 8.0, P.hold.check_s,
+            hold=OVERSHOOT, tracking=P.tracking,
+        )  # fmt: skip
+        assert not ctrl.held.any()  # the stand-in holds alone: predicted to its window's end
+        last = [max((t for t, g in started if np.any(np.all(g == w, axis=1))), default=-1.0)
+                for w in wp2]  # fmt: skip
+        return fm, last
+
+    fm, last = fly()
+    window_end = fm.tf_s + P.hold.check_s + SP.control_period_s
+    assert fm.tf_s[1] > fm.tf_s[0] + 0.5
+    assert last[0] <= window_end[0] and last[1] > window_end[0] + 0.3
+    monkeypatch.setattr(TerminalHold, "retire", lambda self, mask: None)
+    full, last_full = fly()
+    assert last_full[0] > window_end[0] + 0.3  # predicted to the batch's end
+    for a, b in zip(vars(fm).values(), vars(full).values(), strict=True):
+        np.testing.assert_array_equal(a, b)

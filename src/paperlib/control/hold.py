@@ -217,6 +217,7 @@ class TerminalHold:
     Attributes
     ----------
     held : (B,) True once a vehicle has been handed over (never handed back).
+    retired : (B,) vehicles whose flight is no longer measured (:meth:`retire`).
     t_hold : (B,) hand-over time (NaN: not handed over), s.
     flags : (B,) the inner controller's safe-command flags (False once held).
     """
@@ -252,6 +253,7 @@ class TerminalHold:
         self.tracker = TrackingController(self.ref, vehicle, tracking, control_period_s)
         self.held = np.zeros(0, dtype=bool)
         self.passed = np.zeros(0, dtype=bool)  #: the waypoint before the goal was passed
+        self.retired = np.zeros(0, dtype=bool)
         self.left = np.zeros(0, dtype=bool)  #: been farther than 2 radius_m from the goal
         self.t_hold = np.zeros(0)
         self.flags = np.zeros(0, dtype=bool)
@@ -287,9 +289,18 @@ class TerminalHold:
         self.ref = self.tracker.ref = StopReference(np.broadcast_to(self.goal, (n, 3)).copy())
         self.held = np.zeros(n, dtype=bool)
         self.passed = np.zeros(n, dtype=bool)
+        self.retired = np.zeros(n, dtype=bool)
         self._run = None
         self.left = np.zeros(n, dtype=bool)
         self.t_hold = np.full(n, np.nan)
+
+    def retire(self, mask: np.ndarray) -> None:
+        """Start no prediction for vehicles ``mask`` (B,) (until the next call replaces it):
+        a batch run keeps flying the vehicles whose measured flight is over
+        (``fly_two_waypoint``: ``settle_s`` after the arrival) with the others, where their
+        predictions would only cost time."""
+        if len(self.retired) == len(mask):
+            self.retired = np.asarray(mask, dtype=bool).copy()
 
     def _overshooting(
         self, obs: np.ndarray, x: np.ndarray, dist: np.ndarray, finite: np.ndarray
@@ -311,7 +322,8 @@ class TerminalHold:
             reach = np.linalg.norm(x[:, quad.V], axis=1) * self.hp.predict_s
             reach += self.hp.check_radius_m
             with np.errstate(invalid="ignore"):
-                cand = np.flatnonzero(passed & self.passed & finite & ~self.held & (dist < reach))
+                ok = passed & self.passed & finite & ~self.held & ~self.retired
+                cand = np.flatnonzero(ok & (dist < reach))
             if len(cand):
                 hd = None
                 if self.heading is not None:

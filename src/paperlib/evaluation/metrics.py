@@ -135,16 +135,20 @@ def fly_two_waypoint(
         if hold.handover == "overshoot":
             over = NetOvershoot(policy, veh, sp, hold.predict_s)
         ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s, final, over)
-    arrived_at = np.full(len(x0), np.inf)
-
+    arrived_at = np.full(len(x0), np.inf)  # the run's end: settle_s after it
+    measured_to = np.full(len(x0), np.inf)  # the end of path_metrics' window as known now
     closest = np.full(len(x0), np.inf)  # to wp1 so far
 
     def stop(t: float, x: np.ndarray) -> np.ndarray:
         d1 = np.linalg.norm(x[:, quad.P] - wp1, axis=-1)
+        measured_to[d1 < closest] = np.inf  # a new closest approach: the arrival is to come
         closest[:] = np.minimum(closest, d1)
         near = np.linalg.norm(x[:, quad.P] - wp2, axis=-1) <= sp.arrival_radius_m
         near &= d1 > closest  # past the closest approach to wp1 (path_metrics' arrival)
         arrived_at[near & ~np.isfinite(arrived_at)] = t
+        measured_to[near & ~np.isfinite(measured_to)] = t + settle_s
+        if isinstance(ctrl, TerminalHold):  # no hold predictions past a flight's window
+            ctrl.retire(t >= measured_to)
         return t >= arrived_at + settle_s
 
     res = sim.simulate(x0, ctrl, veh, sp, t_max, stop=stop)
