@@ -27,10 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from control_rate import held_out
 from paperlib import config
-from paperlib.dataset.tasks import sample_tasks
 from paperlib.evaluation.metrics import fly_two_waypoint
-from paperlib.evaluation.sim_compare import benchmark_params
 from paperlib.policy.export import load_policy
 from planner import provenance, restart_pinned, write_result
 
@@ -42,10 +41,8 @@ def validation_tasks(P: config.Params, seed: int, n: int) -> tuple[np.ndarray, .
     ``seed``."""
     if seed in (P.seed, P.sim_compare.task_seed, P.heading.task_seed):
         raise ValueError(f"seed {seed} draws the tasks of a stage; pick another")
-    B = benchmark_params(P)
-    tasks = sample_tasks(seed, range(n), B.box, B.dataset.min_leg_m)
-    starts = np.stack([t.start for t in tasks])
-    return starts, *(np.stack([t.waypoints[k] for t in tasks]) for k in (0, 1))
+    sc = P.sim_compare.model_copy(update={"task_seed": seed})
+    return held_out(P.model_copy(update={"sim_compare": sc}), np.arange(n))
 
 
 def main() -> None:
