@@ -364,3 +364,13 @@ def test_a_batch_predicts_nothing_for_a_flight_whose_window_is_over(monkeypatch)
     assert last_full[0] > window_end[0] + 0.3  # predicted to the batch's end
     for a, b in zip(vars(fm).values(), vars(full).values(), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_retire_refuses_a_mask_of_another_batch() -> None:
+    ctrl = TerminalHold(overshooter(), VEH, GOAL, WP1, RADIUS, P.tracking, SP.control_period_s)
+    obs = np.tile(np.r_[quad.hover_state([1.5, 0.0, 1.0]), VEH.hover_thrust_N], (2, 1))
+    ctrl(0.0, obs)
+    ctrl.retire(np.array([True, False]))
+    assert ctrl.retired.tolist() == [True, False]
+    with pytest.raises(ValueError, match="retire"):
+        ctrl.retire(np.zeros(3, dtype=bool))

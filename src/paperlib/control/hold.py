@@ -299,8 +299,10 @@ class TerminalHold:
         a batch run keeps flying the vehicles whose measured flight is over
         (``fly_two_waypoint``: ``settle_s`` after the arrival) with the others, where their
         predictions would only cost time."""
-        if len(self.retired) == len(mask):
-            self.retired = np.asarray(mask, dtype=bool).copy()
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != self.retired.shape:
+            raise ValueError(f"retire: mask of shape {mask.shape} for {len(self.retired)} vehicles")
+        self.retired = mask.copy()
 
     def _overshooting(
         self, obs: np.ndarray, x: np.ndarray, dist: np.ndarray, finite: np.ndarray
