@@ -88,6 +88,7 @@ stages:
       - data/cpc_dataset
       - src/paperlib/config.py
       - src/paperlib/control/hold.py
+      - src/paperlib/control/recovery.py
       - src/paperlib/control/tracking.py
       - src/paperlib/control/wncnet.py
       - src/paperlib/dagger
@@ -145,6 +146,7 @@ stages:
       - models
       - src/paperlib/config.py
       - src/paperlib/control/hold.py
+      - src/paperlib/control/recovery.py
       - src/paperlib/control/tracking.py
       - src/paperlib/control/wncnet.py
       - src/paperlib/dataset/__init__.py
@@ -203,6 +205,7 @@ stages:
       - models
       - src/paperlib/config.py
       - src/paperlib/control/hold.py
+      - src/paperlib/control/recovery.py
       - src/paperlib/control/tracking.py
       - src/paperlib/control/wncnet.py
       - src/paperlib/dataset/__init__.py
@@ -254,6 +257,7 @@ stages:
       - models
       - src/paperlib/config.py
       - src/paperlib/control/hold.py
+      - src/paperlib/control/recovery.py
       - src/paperlib/control/moving.py
       - src/paperlib/control/tracking.py
       - src/paperlib/control/transition.py
@@ -302,6 +306,7 @@ stages:
       - data/dagger
       - src/paperlib/config.py
       - src/paperlib/control/hold.py
+      - src/paperlib/control/recovery.py
       - src/paperlib/control/tracking.py
       - src/paperlib/control/wncnet.py
       - src/paperlib/dagger/relabel.py

@@ -128,6 +128,11 @@ hold:                           # terminal hover hold: the tracking controller t
   overshoot_m: 0.3              # overshoot: hand over where the predicted largest distance after the arrival exceeds this, m (these three chosen on validation tasks: benchmarks/hold_tuning.py)
   predict_s: 1.0                # overshoot: the prediction's length, s
   predict_every: 4              # overshoot: start a prediction every n-th control step, run a share of it per step over n steps (the deploy tick: 26 of its 101 steps, README)
+  recover: true                 # a first approach that misses wp1 (net's pass radius) is flown to rest at wp1, then the net flies on (README: Hover hold, the pass recovery)
+  recover_miss_m: 1.0           # ... an approach closer than this counts as a miss (farther: no approach yet), m
+  recover_recede_m: 0.05        # ... once the vehicle is this much farther from wp1 than its closest approach, m
+  recover_done_m: 0.15          # ... handed back to the net (wp1 passed) within this distance of wp1, m
+  recover_exit_m_s: 0.0         # ... the tracked reference passes wp1 towards wp2 at this speed (0: comes to rest at wp1), m/s
 
 transition:                     # MINCO transition between WN&CNet flights (paper Sec. II-E)
   v_in_m_s: 4.0                 # speed criterion ('same direction'): enter the transition when the speed drops below this, m/s

@@ -2,14 +2,18 @@
 
     python benchmarks/hold_tuning.py [--model models] [--n 2000] [--seed 79]
                                      [--predict-s 0.8 1.0 ...] [--predict-every 5 4 ...]
-                                     [--overshoot-m 0.27 ...]
+                                     [--overshoot-m 0.27 ...] [--recover-done-m 0.15 ...]
+                                     [--recover-miss-m 1.0 ...] [--recover-exit-m-s 0 ...]
+                                     [--no-recover]
 
 ``sim_compare``'s 1000 held-out tasks (``sim_compare.task_seed``, 77) measure the
 controller; choosing ``hold.predict_s``, ``hold.predict_every`` and ``hold.overshoot_m``
-by their success rate would fit the settings to them. This flies ``--n`` validation tasks
-drawn as those are but from another seed (``--seed``; the training tasks use
-``params.yaml``'s ``seed`` and the heading tasks ``heading.task_seed``) with the net alone
-and with the hold at every combination of the settings given (the rest from
+by their success rate would fit the settings to them, and so would choosing those of the
+pass recovery (``hold.recover_done_m``, ``hold.recover_miss_m``, ``hold.recover_exit_m_s``;
+``--no-recover`` adds the hold without it at the first of each setting). This flies
+``--n`` validation tasks drawn as those are but from another seed (``--seed``; the
+training tasks use ``params.yaml``'s ``seed`` and the heading tasks ``heading.task_seed``)
+with the net alone and with the hold at every combination of the settings given (the rest from
 ``params.yaml``). No plan is needed: success (wp1 within the stage's radius, arrival, the
 hover held for ``hold.check_s``) does not read one; the net's mean t_f over the flights
 that arrive stands for the time. The share of a prediction one control step runs, in
@@ -54,6 +58,10 @@ def main() -> None:
     ap.add_argument("--predict-s", type=float, nargs="+", default=[0.8, 1.0])
     ap.add_argument("--predict-every", type=int, nargs="+", default=[5, 4])
     ap.add_argument("--overshoot-m", type=float, nargs="+", default=[0.27])
+    ap.add_argument("--recover-done-m", type=float, nargs="+", default=None)
+    ap.add_argument("--recover-miss-m", type=float, nargs="+", default=None)
+    ap.add_argument("--recover-exit-m-s", type=float, nargs="+", default=None)
+    ap.add_argument("--no-recover", action="store_true", help="also the hold without recovery")
     ap.add_argument("--out", default=str(ROOT / "results/metrics/hold_tuning.json"))
     a = ap.parse_args()
     restart_pinned()
@@ -79,6 +87,7 @@ def main() -> None:
             "arrival_rate": float(arrived.mean()),
             "net_tf_mean_s": float(fm.tf_s[arrived].mean()),
             "handed_over": int(np.sum(getattr(ctrl, "held", 0))),
+            "recovered": int(np.sum(getattr(getattr(ctrl, "inner", None), "n_recovered", 0))),
             "rollout_wall_s": wall,
         }
         if hp.enabled:
@@ -87,15 +96,25 @@ def main() -> None:
         print(out, flush=True)
         return out
 
-    grid = itertools.product(a.predict_s, a.predict_every, a.overshoot_m)
+    done = a.recover_done_m or [P.hold.recover_done_m]
+    miss = a.recover_miss_m or [P.hold.recover_miss_m]
+    exit_ = a.recover_exit_m_s or [P.hold.recover_exit_m_s]
+    grid = itertools.product(a.predict_s, a.predict_every, a.overshoot_m, done, miss, exit_)
+
+    def settings(s: float, k: int, m: float, d: float, r: float, e: float) -> dict:
+        """One combination of the grid as hold settings."""
+        return dict(
+            enabled=True, handover="overshoot", predict_s=s, predict_every=k, overshoot_m=m,
+            recover=P.hold.recover, recover_done_m=d, recover_miss_m=r, recover_exit_m_s=e,
+        )  # fmt: skip
+
+    first = settings(a.predict_s[0], a.predict_every[0], a.overshoot_m[0], done[0], miss[0], 0.0)
     out = {
         "n_tasks": a.n,
         "task_seed": a.seed,
         "net_alone": flown(enabled=False),
-        "hold": [
-            flown(enabled=True, handover="overshoot", predict_s=s, predict_every=k, overshoot_m=m)
-            for s, k, m in grid
-        ],
+        "hold_no_recovery": flown(**{**first, "recover": False}) if a.no_recover else None,
+        "hold": [flown(**settings(*combination)) for combination in grid],
         **provenance(a.model),
     }
     write_result(out, a.out)

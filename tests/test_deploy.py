@@ -771,3 +771,31 @@ def test_strategy_setting_is_checked() -> None:
     s = settings_from(strategy="transition")
     with pytest.raises(ValueError, match="needs the pipeline parameters"):
         Deployment(s, hover_policy, VEH, TASK)  # no params.yaml: no transition settings
+
+
+def test_a_missed_pass_is_recovered_over_mavlink_as_in_the_simulator() -> None:
+    """A one-waypoint track with ``hold.recover``: the deploy loop flies the simulator's
+    recovery of a missed pass (the stand-in net of test_recovery that misses wp1 by 0.5 m),
+    in lockstep."""
+    from paperlib.evaluation.metrics import fly_two_waypoint
+    from test_recovery import HOLD, MISS_M, missing
+    from test_recovery import START as S
+    from test_recovery import WP1 as W1
+    from test_recovery import WP2 as W2
+
+    start = S + np.array([0.0, MISS_M, 0.0])
+    P_rec = P.model_copy(update={"hold": HOLD})
+    _, ref, _ = fly_two_waypoint(
+        missing, start, W1, W2, VEH, P.sim, 6.0, P.hold.check_s, hold=HOLD, tracking=P.tracking
+    )
+    fence = {"geofence_min_m": (-1.0, -2.0, 0.0), "geofence_max_m": (6.0, 2.0, 2.0)}
+    off = P.model_copy(update={"hold": HOLD.model_copy(update={"recover": False})})
+    errs = {}
+    for name, params in (("recover", P_rec), ("off", off)):
+        track = Track(start, W1[None], W2)
+        out, _ = fly(missing, track=track, lockstep=True, params=params, max_time_s=6.0, **fence)
+        _print(f"missed pass over MAVLink, {name}", out.summary)
+        assert out.reason is EndReason.COMPLETED, out.message
+        errs[name] = out.summary["waypoint_error_m"][0]
+    assert abs(errs["recover"] - ref.wp1_err_m[0]) < 1e-6  # the simulator's recovery
+    assert errs["off"] > P.train.pass_radius_m + 0.1  # missed without it

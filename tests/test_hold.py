@@ -56,6 +56,21 @@ def test_stop_polynomial_boundary_conditions_and_derivatives() -> None:
         )
 
 
+def test_a_polynomial_through_the_goal_ends_at_the_velocity_given() -> None:
+    rng = np.random.default_rng(1)
+    head, goal = rng.normal(size=(4, 3, 3)), rng.normal(size=(4, 3))
+    T, v_end = rng.uniform(0.3, 2.0, 4), rng.normal(size=(4, 3))
+    c = stop_polynomial(head, goal, T, v_end)
+    p0, v0, a0, _ = _derivatives(c, np.zeros(4))
+    pT, vT, aT, _ = _derivatives(c, T)
+    np.testing.assert_allclose(np.stack([p0, v0, a0], axis=1), head, atol=1e-12)
+    np.testing.assert_allclose(pT, goal, atol=1e-9)
+    np.testing.assert_allclose(vT, v_end, atol=1e-9)
+    np.testing.assert_allclose(aT, 0.0, atol=1e-9)
+    rest = stop_polynomial(head, goal, T, 0 * v_end)
+    np.testing.assert_array_equal(rest, stop_polynomial(head, goal, T))
+
+
 def test_stop_duration_is_the_shortest_within_the_thrust_bound() -> None:
     head = np.array([[[0.3, 0.0, 1.0], [3.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
     T = stop_duration(head, GOAL[None], VEH)[0]

@@ -251,6 +251,12 @@ class HoldParams(_Section):
     overshoot_m: PosFloat  #: "overshoot": largest predicted distance after the arrival, m
     predict_s: PosFloat  #: "overshoot": prediction length, s
     predict_every: Annotated[int, Field(ge=1), Strict()]  #: "overshoot": one per n steps, over n
+    #: a first approach that misses wp1 is flown to rest at wp1 (:mod:`paperlib.control.recovery`)
+    recover: bool
+    recover_miss_m: PosFloat  #: ... an approach closer than this (beyond the net's pass radius), m
+    recover_recede_m: PosFloat  #: ... once the vehicle is this much farther than it, m
+    recover_done_m: PosFloat  #: ... back to the net within this distance of wp1, m
+    recover_exit_m_s: NonNegFloat  #: ... passing wp1 towards wp2 at this speed (0: to rest), m/s
 
 
 class TransitionParams(_Section):

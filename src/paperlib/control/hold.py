@@ -84,16 +84,19 @@ class NetOvershoot:
         return far
 
 
-def stop_polynomial(head: np.ndarray, goal: np.ndarray, T: np.ndarray) -> np.ndarray:
+def stop_polynomial(
+    head: np.ndarray, goal: np.ndarray, T: np.ndarray, v_end: np.ndarray | None = None
+) -> np.ndarray:
     """Quintic coefficients (B, 6, 3) from ``head`` (B, 3, 3) [p; v; a] to rest at ``goal``.
 
     The minimum-jerk polynomial (a one-piece MINCO, s = 3) with ``p(0), v(0), a(0)`` of
-    ``head`` and ``p(T) = goal`` (B, 3), ``v(T) = a(T) = 0``, durations ``T`` (B,) s.
+    ``head`` and ``p(T) = goal`` (B, 3), ``v(T) = a(T) = 0``, durations ``T`` (B,) s;
+    given ``v_end`` (B, 3), m/s, ``v(T) = v_end`` instead (through ``goal``, not to rest).
     """
     p0, v0, a0 = head[:, 0], head[:, 1], head[:, 2]
     T = np.asarray(T, dtype=float)[:, None]
     dp = goal - (p0 + v0 * T + 0.5 * a0 * T**2)
-    dv = -(v0 + a0 * T)
+    dv = -(v0 + a0 * T) if v_end is None else v_end - (v0 + a0 * T)
     da = -a0
     c3 = (10 * dp - 4 * dv * T + 0.5 * da * T**2) / T**3
     c4 = (-15 * dp + 7 * dv * T - da * T**2) / T**4
@@ -118,11 +121,15 @@ def _derivatives(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def stop_duration(
-    head: np.ndarray, goal: np.ndarray, veh: quad.Vehicle, thrust_share: float = 0.8
+    head: np.ndarray,
+    goal: np.ndarray,
+    veh: quad.Vehicle,
+    thrust_share: float = 0.8,
+    v_end: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Shortest duration (B,) s on a 0.05 s grid (0.2-3 s) whose stop needs at most
-    ``thrust_share`` of the vehicle's maximum thrust, or the thrust it starts with if
-    that is more (drag ignored: it only helps)."""
+    """Shortest duration (B,) s on a 0.05 s grid (0.2-3 s) whose stop (through ``goal`` at
+    ``v_end``, given) needs at most ``thrust_share`` of the vehicle's maximum thrust, or
+    the thrust it starts with if that is more (drag ignored: it only helps)."""
     grid = np.arange(0.2, 3.0001, 0.05)
     B = len(head)
     best = np.full(B, grid[-1])
@@ -131,7 +138,7 @@ def stop_duration(
     a0 = head[:, 2] + [0.0, 0.0, quad.GRAVITY]
     a_max = np.maximum(thrust_share * veh.thrust_max_N / veh.mass_kg, np.linalg.norm(a0, axis=1))
     for T in grid:
-        c = stop_polynomial(head, goal, np.full(B, T))
+        c = stop_polynomial(head, goal, np.full(B, T), v_end)
         _, _, a, _ = _derivatives(c[:, None], (s * T)[None, :].repeat(B, 0))
         a[..., 2] += quad.GRAVITY
         ok = np.linalg.norm(a, axis=-1).max(axis=1) <= a_max + 1e-9
@@ -176,12 +183,14 @@ class StopReference:
         psi_goal: np.ndarray | None = None,
         *,
         rate_share: float,
+        v_end: np.ndarray | None = None,
     ) -> None:
         """Vehicles ``mask`` stop from ``head`` (n, 3, 3) at time ``t`` (s), heading ``psi``
         (n,) rad now, turning to ``psi_goal`` (n,) rad if given, at a peak yaw rate of
-        ``rate_share`` of the bound."""
-        T = stop_duration(head, self.goal[mask], veh)
-        self.c[mask] = stop_polynomial(head, self.goal[mask], T)
+        ``rate_share`` of the bound; given ``v_end`` (n, 3), m/s, they pass the goal at
+        that velocity instead of stopping (the reference rests there after it)."""
+        T = stop_duration(head, self.goal[mask], veh, v_end=v_end)
+        self.c[mask] = stop_polynomial(head, self.goal[mask], T, v_end)
         self.t0[mask], self.T[mask], self.psi0[mask] = t, T, psi
         turn = np.zeros(len(T)) if psi_goal is None else quad.wrap_angle(psi_goal - psi)
         self.dpsi[mask] = turn

@@ -32,6 +32,7 @@ import pandas as pd
 from paperlib import quad
 from paperlib.config import Params, SimParams
 from paperlib.control.hold import NetOvershoot, TerminalHold
+from paperlib.control.recovery import PassRecovery
 from paperlib.control.transition import TransitionController
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.deploy import frames
@@ -101,7 +102,9 @@ class Deployment:
     conn : an open pymavlink connection to use instead of ``settings.url``.
     log_path : Parquet flight log to write (and ``.summary.json`` beside it), or None.
     params : the pipeline's ``params.yaml``: with ``hold.enabled`` the final hover is
-        handed to :class:`~paperlib.control.hold.TerminalHold`, and the ``transition``
+        handed to :class:`~paperlib.control.hold.TerminalHold` (and, on a one-waypoint
+        track with ``hold.recover``, a missed pass of the waypoint to
+        :class:`~paperlib.control.recovery.PassRecovery`), and the ``transition``
         strategy flies :class:`~paperlib.control.transition.TransitionController` (both
         with the ``tracking`` gains, their predictor set to the deploy delay). None: the
         net alone, stop-and-go.
@@ -178,6 +181,10 @@ class Deployment:
             self.transition, net = ctrl, ctrl.net
         else:
             ctrl = net = WNCNetController(policy, veh, *self.switcher.targets())
+            one_pair = len(track.points) == 2 and net.pass_test is not None
+            if P.hold.enabled and P.hold.recover and one_pair:
+                # one pair, never switched: the two-waypoint flight of the stages
+                ctrl = PassRecovery(net, veh, P.hold, tracking, s.period_s)
         if P.hold.enabled:
             over = None
             if P.hold.handover == "overshoot":

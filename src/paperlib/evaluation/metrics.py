@@ -22,6 +22,7 @@ import numpy as np
 from paperlib import quad, sim
 from paperlib.config import HoldParams, SimParams, TrackingParams
 from paperlib.control.hold import NetOvershoot, TerminalHold
+from paperlib.control.recovery import PassRecovery
 from paperlib.control.wncnet import Policy, WNCNetController
 from paperlib.planning import Trajectory
 
@@ -119,7 +120,9 @@ def fly_two_waypoint(
     measured over those ``settle_s``. ``headings`` (B, 2) or (2,), rad, are the desired
     headings for a net of the heading layout. With ``hold`` enabled (and ``tracking``
     given) the net is wrapped in :class:`~paperlib.control.hold.TerminalHold` (which
-    turns to the final desired heading, given ``headings``). ``controller``: called as
+    turns to the final desired heading, given ``headings``), and, with ``hold.recover``
+    and a net with a pass test, in :class:`~paperlib.control.recovery.PassRecovery`
+    inside it. ``controller``: called as
     ``WNCNetController(policy, veh, wp1, wp2, headings=headings)`` is (a variant of it,
     such as :class:`~paperlib.control.aim.AimedWNCNetController`).
     """
@@ -131,6 +134,8 @@ def fly_two_waypoint(
         if tracking is None:
             raise ValueError("the terminal hold needs the tracking parameters")
         final = None if headings is None else np.asarray(headings, dtype=float)[..., -1]
+        if hold.recover and ctrl.pass_test is not None:  # a net with the switch after the pass
+            ctrl = PassRecovery(ctrl, veh, hold, tracking, sp.control_period_s)
         over = None
         if hold.handover == "overshoot":
             over = NetOvershoot(policy, veh, sp, hold.predict_s)

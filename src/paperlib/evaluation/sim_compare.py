@@ -87,6 +87,9 @@ def run_sim_compare(
             "net_vmax_m_s": net.vmax_m_s,
             "hover_err_m": net.hover_err_m,
             "hold_t_s": getattr(ctrl, "t_hold", np.full(len(ids), np.nan)),
+            "recover_t_s": getattr(
+                getattr(ctrl, "inner", None), "t_recover", np.full(len(ids), np.nan)
+            ),
             "success": net.success(r_wp1, hp.check_radius_m),
         }
     )
@@ -104,6 +107,8 @@ def run_sim_compare(
         "arrival_radius_m": sp.arrival_radius_m,
         "delay_s": sp.delay_s,
         "rollout_wall_s": rollout_s,
+        "handed_over": int(np.isfinite(df["hold_t_s"]).sum()),  # to the terminal hold
+        "recovered": int(np.isfinite(df["recover_t_s"]).sum()),  # missed passes of wp1
         "rollout_flights": len(ids),
     }
     # the same flights the other way: by the net alone (the paper's controller) when the
