@@ -51,6 +51,7 @@ dataset:                        # CPC dataset and state-control pairs (paper Sec
   val_fraction: 0.1             # share of trajectories (never pairs) held out for validation
   heading_range_deg: 0.0        # desired headings at wp1/wp2 uniform in +-this (0: free heading, paper default)
   rate_cost_s2: 0.0             # w of w * integral |omega|^2 dt added to the plans' time (0: minimum time; README: Dataset)
+  yaw_rate_cost_s2: 0.0         # w of w * integral omega_z^2 dt on the yaw rate alone, added to the above (README: Headings)
   targets: state                # what the net learns: state (the plan at t + dt, paper eq. 7) | rate_loop (the commands that replay the plan; README: Dataset)
 
 train:                          # WN&CNet (paper Sec. II-D; widths not given there, G&CNet-like)
@@ -180,3 +181,4 @@ heading:                        # WN&CNets with heading constraints (paper Sec. 
   dagger_max_iter: 500          # IPOPT iteration cap of those plans (the dataset's 3000 let a failing plan run 20-80 s)
   free_pairs: true              # also train on the free-heading net's pairs (cpc_dataset, dagger) with zero heading errors (README)
   own_pairs_repeat: 2           # with free_pairs: the heading dataset's training pairs enter this many times (weight against the free ones)
+  yaw_rate_cost_s2: 0.0         # the heading training plans' yaw-rate cost (measured at 1e-3, not adopted: README: Headings), s^2/rad^2

@@ -323,6 +323,8 @@ def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):
     assert fingerprint(P.model_copy(update={"d_tol_m": 0.25})) == fingerprint(P)
     P3 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"rate_cost_s2": 1e-3})})
     assert fingerprint(P3) != fingerprint(P)  # the rate cost changes the plans
+    P4 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"yaw_rate_cost_s2": 1e-3})})
+    assert fingerprint(P4) not in (fingerprint(P), fingerprint(P3))  # and so does the yaw's
 
 
 def stamp(out: Path, fp: str) -> None:
@@ -559,7 +561,8 @@ def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their
     """The held-out plans (free-heading and heading) pass wp1 within ``d_tol_m``, the
     training plans within their own tighter tolerance: a net's margin never makes its
     benchmark slower. Likewise the benchmarks stay minimum-time under a rate cost."""
-    from paperlib.evaluation.heading import eval_params, heading_params
+    from paperlib.dataset.generate import rate_cost
+    from paperlib.evaluation.heading import dagger_params, eval_params, heading_params
     from paperlib.evaluation.sim_compare import benchmark_params
 
     P0 = config.load(ROOT / "params.yaml")
@@ -574,6 +577,12 @@ def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their
     Pw = P.model_copy(update={"dataset": P.dataset.model_copy(update={"rate_cost_s2": 1e-3})})
     assert benchmark_params(Pw).dataset.rate_cost_s2 == eval_params(Pw).dataset.rate_cost_s2 == 0
     assert heading_params(Pw).dataset.rate_cost_s2 == 1e-3  # the heading training plans
+    # the yaw-rate cost: the heading training plans' alone (their relabels inherit it)
+    Py = P.model_copy(update={"heading": P.heading.model_copy(update={"yaw_rate_cost_s2": 2e-3})})
+    assert rate_cost(heading_params(Py)) == (0.0, 0.0, 2e-3)
+    assert rate_cost(dagger_params(Py)) == (0.0, 0.0, 2e-3)
+    assert rate_cost(eval_params(Py)) == rate_cost(benchmark_params(Py)) == (0.0, 0.0, 0.0)
+    assert rate_cost(Py) == (0.0, 0.0, 0.0)  # the free-heading dataset keeps its plans
     assert heading_params(P).dataset.d_tol_m == 0.09
     assert eval_params(P).dataset.heading_range_deg == P.heading.heading_range_deg
     assert eval_params(P).seed == P.heading.task_seed != P.seed

@@ -126,6 +126,33 @@ def test_heading_option_meets_the_requested_heading() -> None:
     assert abs(np.rad2deg(quad.wrap_angle(quad.quat_yaw(traj.x[-1, quad.Q])))) < 0.1
 
 
+def test_a_yaw_rate_cost_smooths_the_turn_and_costs_no_time() -> None:
+    # The heading plans' yaw rate is free on the singular arcs (the yaw leaves the
+    # translation alone) and IPOPT's zig-zags; w * integral omega_z^2 picks the smooth turn.
+    task = dataclasses.replace(TASK, headings=np.deg2rad([-60.0, 0.0]))
+    pp = PP.model_copy(update={"yaw_rate_max_rad_s": VEH.omega_max_rad_s[2]})
+
+    def yaw_rate(tr: Trajectory) -> tuple[float, float]:  # total variation; integral of square
+        wz = tr.x[:, quad.W][:, 2]
+        return float(np.abs(np.diff(wz)).sum()), float(np.sum(wz[:-1] ** 2 * np.diff(tr.t)))
+
+    free = MultiPhasePlanner(VEH, pp, D_TOL).plan(task)
+    smooth = MultiPhasePlanner(VEH, pp, D_TOL, rate_cost=(0.0, 0.0, 1e-3)).plan(task)
+    assert validate(smooth, VEH, D_TOL, 0.02) == []
+    (tv_f, sq_f), (tv_s, sq_s) = yaw_rate(free), yaw_rate(smooth)
+    assert tv_s < 0.7 * tv_f and sq_s < 0.8 * sq_f  # measured 6.6 against 13.6 rad/s; 4.5, 6.9
+    assert free.t_final * 0.999 <= smooth.t_final <= free.t_final * 1.002  # measured +0.03 %
+    k1 = int(np.argmin(np.abs(smooth.t - smooth.wp_times[0])))
+    dp = np.linalg.norm(smooth.x[k1, :3] - task.waypoints[0])
+    e1 = quad.wrap_angle(quad.quat_yaw(smooth.x[k1, quad.Q]) - task.headings[0])
+    assert dp**2 + e1**2 <= D_TOL**2 + 1e-6  # the headings are still met
+    assert abs(quad.wrap_angle(quad.quat_yaw(smooth.x[-1, quad.Q]))) < np.deg2rad(0.1)
+    w = MultiPhasePlanner(VEH, pp, D_TOL, rate_cost=2e-3).rate_cost
+    assert w == (2e-3, 2e-3, 2e-3)  # a single w weighs every axis
+    with pytest.raises(ValueError, match="rate_cost must be >= 0"):
+        MultiPhasePlanner(VEH, pp, D_TOL, rate_cost=(0.0, 0.0, -1.0))
+
+
 def test_infeasible_time_cap_fails_clearly() -> None:
     # 1 km in at most 0.5 s: IPOPT cannot converge. Its iteration cap is lowered from the
     # pipeline's 3000 so that the test takes seconds, not a minute and a half.

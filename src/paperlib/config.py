@@ -145,6 +145,9 @@ class DatasetParams(_Section):
     #: w of the body-rate cost w * integral |omega|^2 dt the training plans add to their
     #: time (0: pure minimum time, whose rates chatter on singular arcs; README: Dataset)
     rate_cost_s2: NonNegFloat
+    #: w of a cost w * integral omega_z^2 dt on the yaw rate alone, on top of rate_cost_s2:
+    #: the smoothest turn to the desired headings, at no cost in time (README: Headings)
+    yaw_rate_cost_s2: NonNegFloat
     #: what the net learns to command: "state", the plan's body rate and thrust at t + dt
     #: (paper eq. 7); "rate_loop", the commands under which the simulator's body-rate loop
     #: replays the plan (README: Dataset)
@@ -314,6 +317,8 @@ class HeadingParams(_Section):
     dagger_max_iter: Annotated[int, Field(ge=1)]  #: IPOPT iteration cap of the relabelling plans
     free_pairs: bool  #: also train on the free-heading net's pairs (zero heading errors)
     own_pairs_repeat: Annotated[int, Field(ge=1)]  #: with free_pairs: heading pairs this many times
+    #: the heading training plans' yaw-rate cost (their dataset.yaw_rate_cost_s2), s^2/rad^2
+    yaw_rate_cost_s2: NonNegFloat
 
 
 class Params(_Section):

@@ -93,6 +93,7 @@ def fingerprint(P: Params) -> str:
         "min_leg_m": P.dataset.min_leg_m,
         "shard_size": P.dataset.shard_size,
         "rate_cost_s2": P.dataset.rate_cost_s2,
+        "yaw_rate_cost_s2": P.dataset.yaw_rate_cost_s2,
     }
     sources = _SOURCES
     if P.dataset.heading_range_deg > 0:
@@ -106,16 +107,22 @@ def fingerprint(P: Params) -> str:
     return h.hexdigest()[:16]
 
 
+def rate_cost(P: Params) -> tuple[float, float, float]:
+    """The training plans' rate-cost weights per body axis (x, y, z), s^2/rad^2."""
+    w = P.dataset.rate_cost_s2
+    return (w, w, w + P.dataset.yaw_rate_cost_s2)
+
+
 def _planner(P: Params) -> MultiPhasePlanner:
     """This worker thread's planner for ``P`` (built once, then reused with its solvers)."""
     key = (
         json.dumps([P.vehicle.model_dump(), P.planner.model_dump(), P.dataset.d_tol_m]),
-        P.dataset.rate_cost_s2,
+        rate_cost(P),
         threading.get_ident(),  # a planner's solvers are not shared between threads
     )
     if key not in _PLANNERS:
         _PLANNERS[key] = MultiPhasePlanner(
-            P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m, P.dataset.rate_cost_s2
+            P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m, rate_cost(P)
         )
     return _PLANNERS[key]
 

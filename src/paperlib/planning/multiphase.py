@@ -13,6 +13,7 @@ across tasks (waypoints and start are NLP parameters).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
@@ -33,20 +34,29 @@ class MultiPhasePlanner:
     params : planner settings (nodes, IPOPT, code generation).
     d_tol : waypoint pass tolerance, m.
     rate_cost : w of ``w * integral |omega|^2 dt`` added to the total time, s^2/rad^2 (0:
-        minimum time). Minimum-time plans are bang-bang in the torques, and on their
-        singular arcs (full thrust, attitude nearly fixed) any rate profile of the same
-        time is optimal, so IPOPT returns rates that zig-zag by several rad/s; a small
-        ``w`` picks the smooth one for a fraction of a percent of time.
+        minimum time), or one w per body axis (x, y, z). Minimum-time plans are bang-bang
+        in the torques, and on their singular arcs (full thrust, attitude nearly fixed)
+        any rate profile of the same time is optimal, so IPOPT returns rates that zig-zag
+        by several rad/s; a small ``w`` picks the smooth one for a fraction of a percent
+        of time. The yaw leaves the translation alone (the drag and inertia are symmetric
+        in x and y), so a cost on the yaw rate alone, ``(0, 0, w)``, picks the smoothest
+        turn to the desired headings without slowing the plan.
     """
 
     name = "multiphase"
 
     def __init__(
-        self, vehicle: quad.Vehicle, params: PlannerParams, d_tol: float, rate_cost: float = 0.0
+        self,
+        vehicle: quad.Vehicle,
+        params: PlannerParams,
+        d_tol: float,
+        rate_cost: float | Sequence[float] = 0.0,
     ) -> None:
-        if not rate_cost >= 0:
+        w = np.broadcast_to(np.asarray(rate_cost, dtype=float), (3,))
+        if not np.all(w >= 0):
             raise ValueError(f"rate_cost must be >= 0, got {rate_cost}")
-        self.veh, self.pp, self.d_tol, self.rate_cost = vehicle, params, d_tol, rate_cost
+        self.veh, self.pp, self.d_tol = vehicle, params, d_tol
+        self.rate_cost = tuple(float(v) for v in w)
         self._F = quad.rk4_casadi(vehicle, params.rk4_substeps)
         self._solvers: dict[tuple, tuple] = {}
 
@@ -90,9 +100,13 @@ class MultiPhasePlanner:
         z = ca.vertcat(ca.vec(X), ca.vec(U), T)
         f = ca.sum1(T)
         cache_key = f"{self.veh}|{self.d_tol}|{self.pp.rk4_substeps}"
-        if self.rate_cost > 0:  # w * integral |omega|^2 dt, rectangle rule on the intervals
-            f = f + self.rate_cost * ca.sum2(dts * ca.sum1(X[quad.W, :-1] ** 2))
-            cache_key += f"|w{self.rate_cost!r}"
+        w = self.rate_cost
+        if len(set(w)) == 1 and w[0] > 0:  # w * integral |omega|^2 dt, rectangle rule
+            f = f + w[0] * ca.sum2(dts * ca.sum1(X[quad.W, :-1] ** 2))
+            cache_key += f"|w{w[0]!r}"
+        elif any(w):  # one w per axis
+            f = f + ca.sum2(dts * ca.mtimes(ca.DM(w).T, X[quad.W, :-1] ** 2))
+            cache_key += f"|w{w!r}"
         nlp = {"x": z, "f": f, "g": ca.vertcat(*g), "p": par}
         tag = f"mp_{'_'.join(map(str, ns))}{'_h' if heading else ''}{'_e' if end_hover else ''}"
         solver = tr.make_solver(nlp, self.pp, tag, cache_key)
