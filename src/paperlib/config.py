@@ -146,7 +146,7 @@ class DatasetParams(_Section):
     #: time (0: pure minimum time, whose rates chatter on singular arcs; README: Dataset)
     rate_cost_s2: NonNegFloat
     #: w of a cost w * integral omega_z^2 dt on the yaw rate alone, on top of rate_cost_s2:
-    #: the smoothest turn to the desired headings, at no cost in time (README: Headings)
+    #: the smoothest turn to the desired headings, for under 0.1 % of time (README: Headings)
     yaw_rate_cost_s2: NonNegFloat
     #: what the net learns to command: "state", the plan's body rate and thrust at t + dt
     #: (paper eq. 7); "rate_loop", the commands under which the simulator's body-rate loop

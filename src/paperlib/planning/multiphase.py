@@ -40,7 +40,7 @@ class MultiPhasePlanner:
         by several rad/s; a small ``w`` picks the smooth one for a fraction of a percent
         of time. The yaw leaves the translation alone (the drag and inertia are symmetric
         in x and y), so a cost on the yaw rate alone, ``(0, 0, w)``, picks the smoothest
-        turn to the desired headings without slowing the plan.
+        turn to the desired headings for well under 0.1 % of time.
     """
 
     name = "multiphase"
