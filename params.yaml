@@ -52,6 +52,8 @@ dataset:                        # CPC dataset and state-control pairs (paper Sec
   heading_range_deg: 0.0        # desired headings at wp1/wp2 uniform in +-this (0: free heading, paper default)
   rate_cost_s2: 0.0             # w of w * integral |omega|^2 dt added to the plans' time (0: minimum time; README: Dataset)
   yaw_rate_cost_s2: 0.0         # w of w * integral omega_z^2 dt on the yaw rate alone, added to the above (README: Headings)
+  heading_hold_nodes: 0         # with headings: the wp1 heading also held at this many nodes either side of the pass (0: paper eq. cpc:yaw)
+  heading_hold_deg: 5.0         # ... within this, deg (README: Headings)
   targets: state                # what the net learns: state (the plan at t + dt, paper eq. 7) | rate_loop (the commands that replay the plan; README: Dataset)
 
 train:                          # WN&CNet (paper Sec. II-D; widths not given there, G&CNet-like)
@@ -182,3 +184,5 @@ heading:                        # WN&CNets with heading constraints (paper Sec. 
   free_pairs: true              # also train on the free-heading net's pairs (cpc_dataset, dagger) with zero heading errors (README)
   own_pairs_repeat: 2           # with free_pairs: the heading dataset's training pairs enter this many times (weight against the free ones)
   yaw_rate_cost_s2: 0.0         # the heading training plans' yaw-rate cost (measured at 1e-3, not adopted: README: Headings), s^2/rad^2
+  heading_hold_nodes: 0         # the heading training plans' wp1 heading held at this many nodes either side of the pass (0: paper; README: Headings)
+  heading_hold_deg: 5.0         # ... within this, deg

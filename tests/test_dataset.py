@@ -325,6 +325,11 @@ def test_changed_parameters_invalidate_shards(P, reference, client, tmp_path):
     assert fingerprint(P3) != fingerprint(P)  # the rate cost changes the plans
     P4 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"yaw_rate_cost_s2": 1e-3})})
     assert fingerprint(P4) not in (fingerprint(P), fingerprint(P3))  # and so does the yaw's
+    P5 = P.model_copy(update={"dataset": P.dataset.model_copy(update={"heading_hold_nodes": 1})})
+    assert fingerprint(P5) == fingerprint(P)  # a heading hold without headings is no change
+    Ph = P.model_copy(update={"dataset": P.dataset.model_copy(update={"heading_range_deg": 90.0})})
+    Phk = Ph.model_copy(update={"dataset": Ph.dataset.model_copy(update={"heading_hold_nodes": 1})})
+    assert fingerprint(Phk) != fingerprint(Ph)  # with headings it changes the plans
 
 
 def stamp(out: Path, fp: str) -> None:
@@ -561,7 +566,7 @@ def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their
     """The held-out plans (free-heading and heading) pass wp1 within ``d_tol_m``, the
     training plans within their own tighter tolerance: a net's margin never makes its
     benchmark slower. Likewise the benchmarks stay minimum-time under a rate cost."""
-    from paperlib.dataset.generate import rate_cost
+    from paperlib.dataset.generate import heading_hold, rate_cost
     from paperlib.evaluation.heading import dagger_params, eval_params, heading_params
     from paperlib.evaluation.sim_compare import benchmark_params
 
@@ -583,6 +588,11 @@ def test_benchmark_plans_keep_the_task_tolerance_while_training_plans_take_their
     assert rate_cost(dagger_params(Py)) == (0.0, 0.0, 2e-3)
     assert rate_cost(eval_params(Py)) == rate_cost(benchmark_params(Py)) == (0.0, 0.0, 0.0)
     assert rate_cost(Py) == (0.0, 0.0, 0.0)  # the free-heading dataset keeps its plans
+    # the heading hold around wp1: likewise the heading training plans' alone
+    Pk = P.model_copy(update={"heading": P.heading.model_copy(update={"heading_hold_nodes": 2})})
+    hold = (2, pytest.approx(np.deg2rad(P.heading.heading_hold_deg)))
+    assert heading_hold(heading_params(Pk)) == heading_hold(dagger_params(Pk)) == hold
+    assert heading_hold(eval_params(Pk)) == heading_hold(benchmark_params(Pk)) == (0, 0.0)
     assert heading_params(P).dataset.d_tol_m == 0.09
     assert eval_params(P).dataset.heading_range_deg == P.heading.heading_range_deg
     assert eval_params(P).seed == P.heading.task_seed != P.seed

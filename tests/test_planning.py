@@ -153,6 +153,32 @@ def test_a_yaw_rate_cost_smooths_the_turn_and_costs_no_time() -> None:
         MultiPhasePlanner(VEH, pp, D_TOL, rate_cost=(0.0, 0.0, -1.0))
 
 
+def test_a_heading_hold_keeps_the_heading_around_the_pass() -> None:
+    # Tilt couples roll and pitch into the yaw: the plan's heading sweeps past wp1, met at
+    # the pass node alone. heading_hold=(1, tol) holds it at the nodes either side too.
+    task = dataclasses.replace(TASK, headings=np.deg2rad([-60.0, 0.0]))
+    pp = PP.model_copy(update={"yaw_rate_max_rad_s": VEH.omega_max_rad_s[2]})
+    tol = np.deg2rad(5.0)
+
+    def around(tr: Trajectory) -> float:  # largest heading error at the nodes next to wp1
+        k = tr.stats["nodes"][0]
+        return max(
+            abs(quad.wrap_angle(quad.quat_yaw(tr.x[k + d, quad.Q]) - task.headings[0]))
+            for d in (-1, 1)
+        )
+
+    free = MultiPhasePlanner(VEH, pp, D_TOL).plan(task)
+    held = MultiPhasePlanner(VEH, pp, D_TOL, heading_hold=(1, tol)).plan(task)
+    assert validate(held, VEH, D_TOL, 0.02) == []
+    assert around(free) > 2 * tol  # measured 15.5 deg
+    assert around(held) <= tol + 1e-6
+    assert free.t_final <= held.t_final <= free.t_final * 1.005  # measured +0.17 %
+    with pytest.raises(ValueError, match="heading_hold must be"):
+        MultiPhasePlanner(VEH, pp, D_TOL, heading_hold=(1, 0.0))
+    with pytest.raises(ValueError, match="heading_hold needs > 2"):
+        MultiPhasePlanner(VEH, pp, D_TOL, heading_hold=(2, tol)).plan(task, nodes=(20, 2))
+
+
 def test_infeasible_time_cap_fails_clearly() -> None:
     # 1 km in at most 0.5 s: IPOPT cannot converge. Its iteration cap is lowered from the
     # pipeline's 3000 so that the test takes seconds, not a minute and a half.

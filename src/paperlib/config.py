@@ -148,6 +148,10 @@ class DatasetParams(_Section):
     #: w of a cost w * integral omega_z^2 dt on the yaw rate alone, on top of rate_cost_s2:
     #: the smoothest turn to the desired headings, for under 0.1 % of time (README: Headings)
     yaw_rate_cost_s2: NonNegFloat
+    #: with headings: the heading also held within heading_hold_deg at this many nodes on
+    #: either side of the wp1 pass (0: at the pass alone, paper eq. cpc:yaw; README: Headings)
+    heading_hold_nodes: Annotated[int, Field(ge=0)]
+    heading_hold_deg: PosFloat  #: the tolerance of that hold, deg
     #: what the net learns to command: "state", the plan's body rate and thrust at t + dt
     #: (paper eq. 7); "rate_loop", the commands under which the simulator's body-rate loop
     #: replays the plan (README: Dataset)
@@ -319,6 +323,9 @@ class HeadingParams(_Section):
     own_pairs_repeat: Annotated[int, Field(ge=1)]  #: with free_pairs: heading pairs this many times
     #: the heading training plans' yaw-rate cost (their dataset.yaw_rate_cost_s2), s^2/rad^2
     yaw_rate_cost_s2: NonNegFloat
+    #: the heading training plans' heading hold around wp1 (their dataset.heading_hold_*)
+    heading_hold_nodes: Annotated[int, Field(ge=0)]
+    heading_hold_deg: PosFloat  #: its tolerance, deg
 
 
 class Params(_Section):

@@ -98,6 +98,7 @@ def fingerprint(P: Params) -> str:
     sources = _SOURCES
     if P.dataset.heading_range_deg > 0:
         keep["heading_range_deg"] = P.dataset.heading_range_deg
+        keep["heading_hold"] = heading_hold(P)
         sources = (*_SOURCES, "dataset/headings.py")
     h = hashlib.sha256(json.dumps(keep, sort_keys=True).encode())
     root = Path(__file__).resolve().parents[1]
@@ -113,16 +114,23 @@ def rate_cost(P: Params) -> tuple[float, float, float]:
     return (w, w, w + P.dataset.yaw_rate_cost_s2)
 
 
+def heading_hold(P: Params) -> tuple[int, float]:
+    """The training plans' heading hold around the passes: (nodes either side, tol rad)."""
+    k = P.dataset.heading_hold_nodes
+    return (k, float(np.deg2rad(P.dataset.heading_hold_deg)) if k else 0.0)
+
+
 def _planner(P: Params) -> MultiPhasePlanner:
     """This worker thread's planner for ``P`` (built once, then reused with its solvers)."""
     key = (
         json.dumps([P.vehicle.model_dump(), P.planner.model_dump(), P.dataset.d_tol_m]),
         rate_cost(P),
+        heading_hold(P),
         threading.get_ident(),  # a planner's solvers are not shared between threads
     )
     if key not in _PLANNERS:
         _PLANNERS[key] = MultiPhasePlanner(
-            P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m, rate_cost(P)
+            P.vehicle.to_vehicle(), P.planner, P.dataset.d_tol_m, rate_cost(P), heading_hold(P)
         )
     return _PLANNERS[key]
 

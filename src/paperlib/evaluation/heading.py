@@ -56,6 +56,8 @@ def heading_params(P: Params) -> Params:
             "heading_range_deg": h.heading_range_deg,
             "d_tol_m": h.d_tol_m,
             "yaw_rate_cost_s2": h.yaw_rate_cost_s2,
+            "heading_hold_nodes": h.heading_hold_nodes,
+            "heading_hold_deg": h.heading_hold_deg,
         }
     )
     return P.model_copy(update={"planner": pl, "dataset": ds})
@@ -75,12 +77,13 @@ def eval_params(P: Params) -> Params:
 
     The held-out plans pass wp1 within the task's tolerance ``d_tol_m``, not the
     (possibly tighter) ``heading.d_tol_m`` of the training plans, and are minimum-time
-    (no ``dataset.rate_cost_s2`` or ``yaw_rate_cost_s2``).
+    (no ``dataset.rate_cost_s2`` or ``yaw_rate_cost_s2``) with the paper's heading
+    constraint (no ``heading_hold_nodes``).
     """
     Ph = heading_params(P)
     ds = Ph.dataset.model_copy(
         update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m}
-        | {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0}
+        | {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0, "heading_hold_nodes": 0}
     )
     return Ph.model_copy(update={"seed": P.heading.task_seed, "dataset": ds})
 

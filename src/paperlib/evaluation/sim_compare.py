@@ -28,11 +28,11 @@ def benchmark_params(P: Params) -> Params:
 
     The benchmark plans pass wp1 within the task's tolerance ``d_tol_m``, not the
     (possibly tighter) tolerance of the training plans, and are minimum-time (no
-    ``dataset.rate_cost_s2`` or ``yaw_rate_cost_s2``).
+    ``dataset.rate_cost_s2`` or ``yaw_rate_cost_s2``; no ``heading_hold_nodes``).
     """
     ds = P.dataset.model_copy(
         update={"n_tasks": P.sim_compare.n_tasks, "d_tol_m": P.d_tol_m}
-        | {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0}
+        | {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0, "heading_hold_nodes": 0}
     )
     return P.model_copy(update={"seed": P.sim_compare.task_seed, "dataset": ds})
 

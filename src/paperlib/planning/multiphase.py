@@ -41,6 +41,12 @@ class MultiPhasePlanner:
         of time. The yaw leaves the translation alone (the drag and inertia are symmetric
         in x and y), so a cost on the yaw rate alone, ``(0, 0, w)``, picks the smoothest
         turn to the desired headings for well under 0.1 % of time.
+    heading_hold : ``(K, tol)``: with desired headings, the heading error also stays
+        within ``tol`` rad at the K nodes on either side of each pass (default ``(0, 0)``:
+        at the pass alone, paper eq. cpc:yaw). Tilt couples roll and pitch into the yaw,
+        so a plan's heading can sweep past a waypoint at up to 10 rad/s and a flight
+        passing it a few ms off meets another heading; held over the neighbouring nodes
+        it costs well under 0.1 % of time.
     """
 
     name = "multiphase"
@@ -51,12 +57,17 @@ class MultiPhasePlanner:
         params: PlannerParams,
         d_tol: float,
         rate_cost: float | Sequence[float] = 0.0,
+        heading_hold: tuple[int, float] = (0, 0.0),
     ) -> None:
         w = np.broadcast_to(np.asarray(rate_cost, dtype=float), (3,))
         if not np.all(w >= 0):
             raise ValueError(f"rate_cost must be >= 0, got {rate_cost}")
         self.veh, self.pp, self.d_tol = vehicle, params, d_tol
         self.rate_cost = tuple(float(v) for v in w)
+        k, tol = heading_hold
+        if not (int(k) == k >= 0 and (k == 0 or tol > 0)):
+            raise ValueError(f"heading_hold must be (K >= 0 nodes, tol > 0), got {heading_hold}")
+        self.heading_hold = (int(k), float(tol) if k else 0.0)
         self._F = quad.rk4_casadi(vehicle, params.rk4_substeps)
         self._solvers: dict[tuple, tuple] = {}
 
@@ -89,6 +100,12 @@ class MultiPhasePlanner:
             g.append(e)
             lb.append([0.0])
             ub.append([self.d_tol**2])
+            k_hold, tol = self.heading_hold
+            for k in range(-k_hold, k_hold + 1) if heading else ():
+                if k:  # the heading held at the nodes around the pass
+                    g.append(tr.heading_error(X[6:10, ends[j] + k], psi[j]) ** 2)
+                    lb.append([0.0])
+                    ub.append([tol**2])
         dummy = Task(np.zeros(3), np.zeros((M, 3)), end_hover=end_hover)
         ge, lbe, ube = tr.end_constraints(
             X[:, N], W[:, M - 1], dummy, self.d_tol, psi[M - 1] if heading else None
@@ -107,6 +124,8 @@ class MultiPhasePlanner:
         elif any(w):  # one w per axis
             f = f + ca.sum2(dts * ca.mtimes(ca.DM(w).T, X[quad.W, :-1] ** 2))
             cache_key += f"|w{w!r}"
+        if heading and self.heading_hold[0]:
+            cache_key += f"|hold{self.heading_hold!r}"
         nlp = {"x": z, "f": f, "g": ca.vertcat(*g), "p": par}
         tag = f"mp_{'_'.join(map(str, ns))}{'_h' if heading else ''}{'_e' if end_hover else ''}"
         solver = tr.make_solver(nlp, self.pp, tag, cache_key)
@@ -136,6 +155,8 @@ class MultiPhasePlanner:
         ns = nodes or tr.nodes_for_legs(task, self.pp)
         if len(ns) != task.n_waypoints:
             raise ValueError(f"nodes {ns} must give one count per waypoint ({task.n_waypoints})")
+        if task.headings is not None and min(ns) <= self.heading_hold[0]:
+            raise ValueError(f"nodes {ns}: heading_hold needs > {self.heading_hold[0]} a leg")
         t0 = time.perf_counter()
         solver, lbx, ubx, lbg, ubg = self._build(ns, task.headings is not None, task.end_hover)
         setup_s = time.perf_counter() - t0
