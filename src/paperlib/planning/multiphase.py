@@ -44,9 +44,9 @@ class MultiPhasePlanner:
     heading_hold : ``(K, tol)``: with desired headings, the heading error also stays
         within ``tol`` rad at the K nodes on either side of each pass (default ``(0, 0)``:
         at the pass alone, paper eq. cpc:yaw). Tilt couples roll and pitch into the yaw,
-        so a plan's heading can sweep past a waypoint at up to 10 rad/s and a flight
-        passing it a few ms off meets another heading; held over the neighbouring nodes
-        it costs well under 0.1 % of time.
+        so a plan's heading can sweep past a waypoint at several rad/s (median 4.4, up to
+        43, on heading dataset plans) and a flight passing it a few ms off meets another
+        heading; held over the neighbouring nodes it costs well under 0.1 % of time.
     """
 
     name = "multiphase"
