@@ -114,6 +114,11 @@ def rate_cost(P: Params) -> tuple[float, float, float]:
     return (w, w, w + P.dataset.yaw_rate_cost_s2)
 
 
+#: The training plans' options that benchmark plans leave off (minimum time, the paper's
+#: heading constraint): ``dataset`` fields and their values for the benchmarks.
+PLAIN_PLANS = {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0, "heading_hold_nodes": 0}
+
+
 def heading_hold(P: Params) -> tuple[int, float]:
     """The training plans' heading hold around the passes: (nodes either side, tol rad)."""
     k = P.dataset.heading_hold_nodes

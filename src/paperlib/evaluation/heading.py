@@ -28,6 +28,7 @@ from paperlib import quad, sim
 from paperlib.config import Params
 from paperlib.dagger.stage import run_dagger, stored_pairs
 from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
+from paperlib.dataset.generate import PLAIN_PLANS
 from paperlib.dataset.headings import attach
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
 from paperlib.planning import Task, Trajectory
@@ -82,8 +83,7 @@ def eval_params(P: Params) -> Params:
     """
     Ph = heading_params(P)
     ds = Ph.dataset.model_copy(
-        update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m}
-        | {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0, "heading_hold_nodes": 0}
+        update={"n_tasks": P.heading.eval_n_tasks, "d_tol_m": P.d_tol_m} | PLAIN_PLANS
     )
     return Ph.model_copy(update={"seed": P.heading.task_seed, "dataset": ds})
 

@@ -16,7 +16,7 @@ import pandas as pd
 
 from paperlib.config import HoldParams, Params
 from paperlib.dataset import generate, read_dataset, trajectories
-from paperlib.dataset.generate import GenerationResult
+from paperlib.dataset.generate import PLAIN_PLANS, GenerationResult
 from paperlib.evaluation.metrics import FlightMetrics, fly_two_waypoint, planned_metrics
 from paperlib.evaluation.tracks import PAPER_SIM, single_task
 from paperlib.planning.multiphase import MultiPhasePlanner
@@ -31,8 +31,7 @@ def benchmark_params(P: Params) -> Params:
     ``dataset.rate_cost_s2`` or ``yaw_rate_cost_s2``; no ``heading_hold_nodes``).
     """
     ds = P.dataset.model_copy(
-        update={"n_tasks": P.sim_compare.n_tasks, "d_tol_m": P.d_tol_m}
-        | {"rate_cost_s2": 0.0, "yaw_rate_cost_s2": 0.0, "heading_hold_nodes": 0}
+        update={"n_tasks": P.sim_compare.n_tasks, "d_tol_m": P.d_tol_m} | PLAIN_PLANS
     )
     return P.model_copy(update={"seed": P.sim_compare.task_seed, "dataset": ds})
 
