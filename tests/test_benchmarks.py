@@ -48,3 +48,29 @@ def test_every_benchmark_imports_and_parses_its_arguments() -> None:
     )
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip() == "", run.stdout
+
+
+def test_heading_compare_counts_the_tasks_each_run_alone_succeeds_on() -> None:
+    import importlib.util
+
+    import pandas as pd
+    import pytest
+
+    spec = importlib.util.spec_from_file_location("hc", ROOT / "benchmarks/heading_compare.py")
+    hc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hc)
+    tasks = {"psi_wp1_deg": [10.0, -20.0, 30.0, 5.0], "psi_wp2_deg": 0.0, "cpc_tf_s": 2.0}
+    base = pd.DataFrame(
+        tasks | {"success": [True, False, False, True], "net_wp1_heading_err_deg": [5, 30, 25, 8]},
+        index=pd.Index([0, 1, 2, 3], name="task"),
+    )
+    run = base.assign(success=[True, True, True, False], net_wp1_heading_err_deg=[4, 9, 12, 21])
+    c = hc.compare(run, base)
+    assert (c["success_both"], c["success_run_only"], c["success_base_only"]) == (1, 2, 1)
+    assert c["mcnemar_p"] == pytest.approx(1.0)  # 2 against 1: no evidence either way
+    assert c["wp1_heading_err_change_deg_median"] == pytest.approx(-7.0)  # -1, -21, -13, +13
+    assert c["wp1_heading_err_lower_in_run"] == 3
+    with pytest.raises(ValueError, match="different held-out tasks"):
+        hc.compare(run.iloc[:3], base)
+    with pytest.raises(ValueError, match="psi_wp1_deg"):
+        hc.compare(run.assign(psi_wp1_deg=[1.0, 2.0, 3.0, 4.0]), base)
