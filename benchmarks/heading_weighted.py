@@ -47,16 +47,14 @@ import torch
 
 from paperlib import config
 from paperlib.dagger.stage import run_dagger
-from paperlib.dataset import build_pairs, generate, read_dataset, trajectories
-from paperlib.dataset.headings import attach
+from paperlib.dataset import build_pairs, generate
 from paperlib.evaluation.heading import (
-    _fly_batch,
     dagger_params,
-    eval_params,
     extra_pairs,
+    fly_batch,
     heading_params,
+    held_out,
 )
-from paperlib.evaluation.metrics import planned_metrics
 from paperlib.policy import train as train_module
 from paperlib.policy.export import NumpyPolicy, load_policy
 from paperlib.policy.layout import OUTPUT_NAMES
@@ -123,24 +121,15 @@ def main() -> None:
             )
         }
     )
-    Ph, Pe = heading_params(P), eval_params(P)
+    Ph = heading_params(P)
     data, work = Path(a.data), Path(a.work)
     generate(Ph, data / "dataset")
     build_pairs(Ph, data / "dataset")
     pairs = data / "dataset" / "pairs"
     near = near_waypoints(pairs / TRAIN_VAL[0], data / "dataset", a.window)
     extra = extra_pairs(P, pairs, a.free_pairs, a.free_dagger)
-    generate(Pe, data / "bench")
-    trajs = attach(trajectories(read_dataset(data / "bench")), Pe)
-    tasks = [trajs[i].task for i in sorted(trajs)]
-    starts = np.stack([t.start for t in tasks])
-    wp1 = np.stack([t.waypoints[0] for t in tasks])
-    wp2 = np.stack([t.waypoints[1] for t in tasks])
-    hd = np.stack([t.headings for t in tasks])
-    veh = Ph.vehicle.to_vehicle()
-    cpc_tf = np.array(
-        [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m).tf_s[0] for i in sorted(trajs)]
-    )
+    ho = held_out(P, data / "bench")
+    starts, wp1, wp2, hd, cpc_tf = ho.starts, ho.wp1, ho.wp2, ho.headings, ho.cpc_tf
     stage = committed("results/metrics/heading.json")
     out = {
         "window_s": a.window,
@@ -151,7 +140,7 @@ def main() -> None:
         "own_weighted_share": float(near.mean()),
         "extra_train_pairs": len(extra[0][0])  # the free pairs, the copies of the own ones
         + int(near.sum()) * P.heading.own_pairs_repeat * (a.weight - 1),
-        "n_tasks": len(tasks),
+        "n_tasks": len(ho.ids),
     }
     if stage is not None:
         out["stage_bc_net"] = stage["bc"]
@@ -168,7 +157,7 @@ def main() -> None:
             Ph, pairs, work / "model", work / "results", True, True, "heading_train", extra
         )
     bc = NumpyPolicy(result.model)
-    out["bc_net"] = _fly_batch(P, bc, starts, wp1, wp2, hd, cpc_tf)[5]
+    out["bc_net"] = fly_batch(P, bc, starts, wp1, wp2, hd, cpc_tf)[5]
     write()
     if not a.bc_only:
         with weighted:
@@ -185,7 +174,7 @@ def main() -> None:
             )
         out["dagger"] = {k: v for k, v in dagger_m.items() if k != "per_round"}
         policy = load_policy(work / "model_dagger")[0]
-        out["dagger_net"] = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)[5]
+        out["dagger_net"] = fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)[5]
         write()
     print(json.dumps(out, indent=2))
 

@@ -59,19 +59,29 @@ class OvershootRun:
 class NetOvershoot:
     """The overshoot predictor of a net: its closed loop with both targets at the goal
     (after the pass), simulated ``horizon_s`` ahead from the (delayed) observation with
-    the simulator the net flies (:class:`paperlib.sim.Rollout`)."""
+    the simulator the net flies (:class:`paperlib.sim.Rollout`) and its heading steer
+    ``yaw_gain_per_s`` (:class:`~paperlib.control.wncnet.WNCNetController`)."""
 
     def __init__(
-        self, policy: Policy, vehicle: quad.Vehicle, sim_params: SimParams, horizon_s: float
+        self,
+        policy: Policy,
+        vehicle: quad.Vehicle,
+        sim_params: SimParams,
+        horizon_s: float,
+        yaw_gain_per_s: float = 0.0,
     ) -> None:
         self.policy, self.veh, self.sp, self.horizon_s = policy, vehicle, sim_params, horizon_s
+        self.yaw_gain = yaw_gain_per_s
         sim.prepare(vehicle, sim_params)  # build the single-vehicle integrator now, not in flight
 
     def start(self, obs: np.ndarray, goal: np.ndarray, heading: np.ndarray | None) -> OvershootRun:
         """The prediction from observations ``obs`` (n, 14) to goals (n, 3), final headings
         (n,) or None; nothing is simulated before :meth:`OvershootRun.advance`."""
         hd = None if heading is None else np.stack([heading, heading], axis=1)
-        inner = WNCNetController(self.policy, self.veh, goal, goal, headings=hd, pass_radius_m=None)
+        inner = WNCNetController(
+            self.policy, self.veh, goal, goal, headings=hd, pass_radius_m=None,
+            yaw_gain_per_s=self.yaw_gain,
+        )  # fmt: skip
         x0, thrust0 = obs[:, : quad.NX], obs[:, quad.NX]
         run = sim.Rollout(x0, inner, self.veh, self.sp, self.horizon_s, thrust0=thrust0)
         return OvershootRun(run, goal, self.sp.arrival_radius_m)

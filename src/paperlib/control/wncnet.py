@@ -34,6 +34,14 @@ class WNCNetController:
         (:class:`~paperlib.policy.passing.PassTest`, on the observed positions), the net's
         first target is ``wp2`` (and its heading ``wp2``'s); ``"policy"``: the policy's own
         ``pass_radius_m`` (that of the net's training), None: never.
+    yaw_gain_per_s : heading steer, not the paper's controller and not used by any stage.
+        With a heading-layout net and a gain k > 0 the net's yaw-rate command is replaced
+        by the one that turns the observed ZYX yaw toward the current target heading
+        (wp1's until the pass, then wp2's) at the rate k * error, within the vehicle's
+        yaw-rate bound, given the net's pitch rate; 0: the net's own yaw rate. Measured
+        (``benchmarks/heading_steer.py``, README: Headings): the bound cannot undo what
+        the pitch rate does to the yaw at these tilts, and the net, meeting headings its
+        data never showed, flies slower.
 
     Attributes
     ----------
@@ -51,8 +59,11 @@ class WNCNetController:
         max_distance_m: float = 50.0,
         headings: np.ndarray | None = None,
         pass_radius_m: float | Literal["policy"] | None = "policy",
+        yaw_gain_per_s: float = 0.0,
     ) -> None:
-        self.policy, self.veh = policy, vehicle
+        if not (np.isfinite(yaw_gain_per_s) and yaw_gain_per_s >= 0):
+            raise ValueError(f"yaw_gain_per_s must be finite and >= 0, got {yaw_gain_per_s}")
+        self.policy, self.veh, self.yaw_gain = policy, vehicle, float(yaw_gain_per_s)
         self.max_speed, self.max_distance = max_speed_m_s, max_distance_m
         if pass_radius_m == "policy":
             pass_radius_m = getattr(policy, "pass_radius_m", None)
@@ -93,6 +104,23 @@ class WNCNetController:
                 hd = np.where(self.passed[:, None], hd[:, [1, 1]], hd)
         return wp1[ok], wp2[ok], None if hd is None else hd[ok]
 
+    def steer(
+        self, obs: np.ndarray, heading: np.ndarray, wy: np.ndarray, wz_net: np.ndarray
+    ) -> np.ndarray:
+        """(n,) yaw-rate commands of the heading steer (``yaw_gain_per_s``) for observations
+        ``obs`` (n, 14), target headings (n,) and the commanded body pitch rates ``wy`` (n,).
+
+        The ZYX yaw rate is (sin(roll) omega_y + cos(roll) omega_z) / cos(pitch), body
+        rates; it is solved for omega_z. Where |roll| > 70 deg the net's ``wz_net`` is kept.
+        """
+        roll, pitch, yaw = np.moveaxis(quad.quat_to_euler(obs[:, quad.Q]), -1, 0)
+        wz_max = float(np.asarray(self.veh.omega_max_rad_s)[2])
+        rate = np.clip(self.yaw_gain * quad.wrap_angle(heading - yaw), -wz_max, wz_max)
+        cr = np.cos(roll)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            wz = (rate * np.cos(pitch) - np.sin(roll) * wy) / cr
+        return np.where(cr > np.cos(np.radians(70)), np.clip(wz, -wz_max, wz_max), wz_net)
+
     def valid(self, obs: np.ndarray) -> np.ndarray:
         """(B,) True where the observation is finite and inside the range the net knows."""
         x, thrust = obs[:, : quad.NX], obs[:, quad.NX]
@@ -120,6 +148,8 @@ class WNCNetController:
             wmax = np.asarray(self.veh.omega_max_rad_s)
             cmd[ok, 0] = np.clip(out[:, 3], self.veh.thrust_min_N, self.veh.thrust_max_N)
             cmd[ok, 1:] = np.clip(out[:, :3], -wmax, wmax)
+            if self.yaw_gain and hd is not None:
+                cmd[ok, 3] = self.steer(obs[ok], hd[:, 0], cmd[ok, 2], cmd[ok, 3])
             bad = ~np.all(np.isfinite(cmd), axis=1)
             cmd[bad] = [self.veh.hover_thrust_N, 0.0, 0.0, 0.0]
             ok &= ~bad

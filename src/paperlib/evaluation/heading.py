@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -127,6 +128,40 @@ def extra_pairs(
     return (np.concatenate([fi, *[xi] * k]), np.concatenate([fo, *[yo] * k])), val
 
 
+@dataclass(frozen=True)
+class HeldOut:
+    """The held-out heading tasks as flown: sorted ids, their plans, and (B, ...) arrays."""
+
+    ids: list[int]
+    trajs: dict[int, Trajectory]
+    starts: np.ndarray  #: (B, 3), m
+    wp1: np.ndarray  #: (B, 3), m
+    wp2: np.ndarray  #: (B, 3), m
+    headings: np.ndarray  #: (B, 2) desired at wp1 and wp2, rad
+    cpc_tf: np.ndarray  #: (B,) the plans' arrival times (the hover ball), s
+
+
+def held_out(P: Params, bench_dir: str | Path, progress: bool = True) -> HeldOut:
+    """Plan (or resume, or read) the held-out heading tasks under ``bench_dir``
+    (:func:`eval_params`; the solved ones)."""
+    Pe = eval_params(P)
+    generate(Pe, bench_dir, progress=progress)
+    trajs = attach(trajectories(read_dataset(bench_dir)), Pe)
+    ids = sorted(trajs)
+    tasks = [trajs[i].task for i in ids]
+    veh = Pe.vehicle.to_vehicle()
+    cpc_tf = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m).tf_s[0] for i in ids]
+    return HeldOut(
+        ids,
+        trajs,
+        np.stack([tk.start for tk in tasks]),
+        np.stack([tk.waypoints[0] for tk in tasks]),
+        np.stack([tk.waypoints[1] for tk in tasks]),
+        np.stack([tk.headings for tk in tasks]),
+        np.array(cpc_tf),
+    )
+
+
 def paper_task(P: Params) -> Task:
     """The flight of paper Fig. exp5: wp1 passed at -60 deg, hover at wp2 at 0 deg."""
     h = P.heading
@@ -195,7 +230,7 @@ def run_heading(
     data, res_dir = Path(data_dir), Path(results_dir)
     for sub in ("metrics", "tables", "figures"):
         (res_dir / sub).mkdir(parents=True, exist_ok=True)
-    Ph, Pe = heading_params(P), eval_params(P)
+    Ph = heading_params(P)
     veh = Ph.vehicle.to_vehicle()
     gen = generate(Ph, data / "dataset", progress=progress)
     ds = read_dataset(data / "dataset")
@@ -227,22 +262,16 @@ def run_heading(
     )
     policy = load_policy(data / "model_dagger")[0]
 
-    generate(Pe, data / "bench", progress=progress)
-    trajs = attach(trajectories(read_dataset(data / "bench")), Pe)
-    ids = sorted(trajs)
-    tasks = [trajs[i].task for i in ids]
-    starts = np.stack([tk.start for tk in tasks])
-    wp1 = np.stack([tk.waypoints[0] for tk in tasks])
-    wp2 = np.stack([tk.waypoints[1] for tk in tasks])
-    hd = np.stack([tk.headings for tk in tasks])
-    cpc = [planned_metrics(trajs[i], veh, P.sim.arrival_radius_m) for i in ids]
-    cpc_tf = np.array([m.tf_s[0] for m in cpc])
+    ho = held_out(P, data / "bench", progress)
+    ids, trajs, starts, wp1, wp2, hd, cpc_tf = (
+        ho.ids, ho.trajs, ho.starts, ho.wp1, ho.wp2, ho.headings, ho.cpc_tf
+    )  # fmt: skip
     cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
-    flown = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)
+    flown = fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)
     net, e1, e2, ok, rollout_s = flown[:5]
-    bc = _fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf) if h.dagger_rounds else flown
+    bc = fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf) if h.dagger_rounds else flown
     # the same flights the other way: without the hold when it is on, with it when off
-    alt = _fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf, hold=not P.hold.enabled)[5]
+    alt = fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf, hold=not P.hold.enabled)[5]
     arrived = np.isfinite(net.tf_s)
     df = pd.DataFrame(
         {
@@ -368,7 +397,7 @@ def run_heading(
     return m
 
 
-def _fly_batch(
+def fly_batch(
     P: Params,
     policy: NumpyPolicy,
     starts: np.ndarray,
@@ -377,9 +406,12 @@ def _fly_batch(
     hd: np.ndarray,
     cpc_tf: np.ndarray,
     hold: bool | None = None,
+    steer_gain_per_s: float = 0.0,
 ) -> tuple[FlightMetrics, np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
     """Fly the held-out heading tasks with ``policy`` (and the hold, if ``hold``, by
-    default ``hold.enabled``: it turns to the final desired heading).
+    default ``hold.enabled``: it turns to the final desired heading; with a gain
+    ``steer_gain_per_s`` > 0 the heading steer of the controller, measured and not
+    adopted: ``benchmarks/heading_steer.py``).
 
     Returns the flight metrics, the heading errors at wp1 and at the end (deg), the
     success flags, the rollout wall time and a summary dict (for the behaviour-cloned net).
@@ -398,6 +430,7 @@ def _fly_batch(
         headings=hd,
         hold=P.hold.model_copy(update={"enabled": P.hold.enabled if hold is None else hold}),
         tracking=P.tracking,
+        yaw_gain_per_s=steer_gain_per_s,
     )
     rollout_s = time.perf_counter() - t0
     e1, e2 = heading_errors(fr.t, fr.x, net, hd, h.settle_s)

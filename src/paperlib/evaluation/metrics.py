@@ -112,6 +112,7 @@ def fly_two_waypoint(
     hold: HoldParams | None = None,
     tracking: TrackingParams | None = None,
     controller: Callable[..., WNCNetController] = WNCNetController,
+    yaw_gain_per_s: float = 0.0,
 ) -> tuple[sim.SimResult, FlightMetrics, WNCNetController | TerminalHold]:
     """Fly a batch of two-waypoint tasks from hover with the WN&CNet controller.
 
@@ -124,12 +125,14 @@ def fly_two_waypoint(
     and a net with a pass test, in :class:`~paperlib.control.recovery.PassRecovery`
     inside it. ``controller``: called as
     ``WNCNetController(policy, veh, wp1, wp2, headings=headings)`` is (a variant of it,
-    such as :class:`~paperlib.control.aim.AimedWNCNetController`).
+    such as :class:`~paperlib.control.aim.AimedWNCNetController`). ``yaw_gain_per_s``:
+    the heading steer of the net (:class:`~paperlib.control.wncnet.WNCNetController`), in
+    flight and in the hold's overshoot predictions.
     """
     starts = np.atleast_2d(starts)
     x0 = np.stack([quad.hover_state(p) for p in starts])
     ctrl: WNCNetController | TerminalHold
-    ctrl = controller(policy, veh, wp1, wp2, headings=headings)
+    ctrl = controller(policy, veh, wp1, wp2, headings=headings, yaw_gain_per_s=yaw_gain_per_s)
     if hold is not None and hold.enabled:
         if tracking is None:
             raise ValueError("the terminal hold needs the tracking parameters")
@@ -138,7 +141,7 @@ def fly_two_waypoint(
             ctrl = PassRecovery(ctrl, veh, hold, tracking, sp.control_period_s)
         over = None
         if hold.handover == "overshoot":
-            over = NetOvershoot(policy, veh, sp, hold.predict_s)
+            over = NetOvershoot(policy, veh, sp, hold.predict_s, yaw_gain_per_s)
         ctrl = TerminalHold(ctrl, veh, wp2, wp1, hold, tracking, sp.control_period_s, final, over)
     arrived_at = np.full(len(x0), np.inf)  # the run's end: settle_s after it
     measured_to = np.full(len(x0), np.inf)  # the end of path_metrics' window as known now
