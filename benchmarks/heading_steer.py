@@ -32,8 +32,7 @@ from planner import machine
 
 def flown(P: config.Params, policy, ho: HeldOut, gain: float, hold: bool) -> pd.DataFrame:
     """Per-task table of one flight of the held-out tasks (heading_tasks.csv's columns)."""
-    args = (P, policy, ho.starts, ho.wp1, ho.wp2, ho.headings, ho.cpc_tf)
-    net, e1, e2, ok, wall, _ = fly_batch(*args, hold=hold, steer_gain_per_s=gain)
+    net, e1, e2, ok, wall, _ = fly_batch(P, policy, ho, hold=hold, steer_gain_per_s=gain)
     df = pd.DataFrame(
         {
             "psi_wp1_deg": np.degrees(ho.headings[:, 0]),

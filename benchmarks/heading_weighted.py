@@ -129,7 +129,6 @@ def main() -> None:
     near = near_waypoints(pairs / TRAIN_VAL[0], data / "dataset", a.window)
     extra = extra_pairs(P, pairs, a.free_pairs, a.free_dagger)
     ho = held_out(P, data / "bench")
-    starts, wp1, wp2, hd, cpc_tf = ho.starts, ho.wp1, ho.wp2, ho.headings, ho.cpc_tf
     stage = committed("results/metrics/heading.json")
     out = {
         "window_s": a.window,
@@ -157,7 +156,7 @@ def main() -> None:
             Ph, pairs, work / "model", work / "results", True, True, "heading_train", extra
         )
     bc = NumpyPolicy(result.model)
-    out["bc_net"] = fly_batch(P, bc, starts, wp1, wp2, hd, cpc_tf)[5]
+    out["bc_net"] = fly_batch(P, bc, ho)[5]
     write()
     if not a.bc_only:
         with weighted:
@@ -174,7 +173,7 @@ def main() -> None:
             )
         out["dagger"] = {k: v for k, v in dagger_m.items() if k != "per_round"}
         policy = load_policy(work / "model_dagger")[0]
-        out["dagger_net"] = fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)[5]
+        out["dagger_net"] = fly_batch(P, policy, ho)[5]
         write()
     print(json.dumps(out, indent=2))
 

@@ -263,15 +263,13 @@ def run_heading(
     policy = load_policy(data / "model_dagger")[0]
 
     ho = held_out(P, data / "bench", progress)
-    ids, trajs, starts, wp1, wp2, hd, cpc_tf = (
-        ho.ids, ho.trajs, ho.starts, ho.wp1, ho.wp2, ho.headings, ho.cpc_tf
-    )  # fmt: skip
-    cpc_e = np.array([planned_heading_errors(trajs[i], veh) for i in ids])
-    flown = fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf)
+    ids, hd, cpc_tf = ho.ids, ho.headings, ho.cpc_tf
+    cpc_e = np.array([planned_heading_errors(ho.trajs[i], veh) for i in ids])
+    flown = fly_batch(P, policy, ho)
     net, e1, e2, ok, rollout_s = flown[:5]
-    bc = fly_batch(P, policy_bc, starts, wp1, wp2, hd, cpc_tf) if h.dagger_rounds else flown
+    bc = fly_batch(P, policy_bc, ho) if h.dagger_rounds else flown
     # the same flights the other way: without the hold when it is on, with it when off
-    alt = fly_batch(P, policy, starts, wp1, wp2, hd, cpc_tf, hold=not P.hold.enabled)[5]
+    alt = fly_batch(P, policy, ho, hold=not P.hold.enabled)[5]
     arrived = np.isfinite(net.tf_s)
     df = pd.DataFrame(
         {
@@ -400,15 +398,11 @@ def run_heading(
 def fly_batch(
     P: Params,
     policy: NumpyPolicy,
-    starts: np.ndarray,
-    wp1: np.ndarray,
-    wp2: np.ndarray,
-    hd: np.ndarray,
-    cpc_tf: np.ndarray,
+    ho: HeldOut,
     hold: bool | None = None,
     steer_gain_per_s: float = 0.0,
 ) -> tuple[FlightMetrics, np.ndarray, np.ndarray, np.ndarray, float, dict[str, Any]]:
-    """Fly the held-out heading tasks with ``policy`` (and the hold, if ``hold``, by
+    """Fly the held-out heading tasks ``ho`` with ``policy`` (and the hold, if ``hold``, by
     default ``hold.enabled``: it turns to the final desired heading; with a gain
     ``steer_gain_per_s`` > 0 the heading steer of the controller, measured and not
     adopted: ``benchmarks/heading_steer.py``).
@@ -420,20 +414,20 @@ def fly_batch(
     t0 = time.perf_counter()
     fr, net, _ = fly_two_waypoint(
         policy,
-        starts,
-        wp1,
-        wp2,
+        ho.starts,
+        ho.wp1,
+        ho.wp2,
         P.vehicle.to_vehicle(),
         P.sim,
         h.t_max_s,
         settle_s=h.settle_s,
-        headings=hd,
+        headings=ho.headings,
         hold=P.hold.model_copy(update={"enabled": P.hold.enabled if hold is None else hold}),
         tracking=P.tracking,
         yaw_gain_per_s=steer_gain_per_s,
     )
     rollout_s = time.perf_counter() - t0
-    e1, e2 = heading_errors(fr.t, fr.x, net, hd, h.settle_s)
+    e1, e2 = heading_errors(fr.t, fr.x, net, ho.headings, h.settle_s)
     ok = (
         net.success(h.success_wp1_radius_m, P.hold.check_radius_m)
         & (e1 <= h.success_wp1_heading_deg)
@@ -446,7 +440,7 @@ def fly_batch(
         "net_wp1_err_mean_m": float(net.wp1_err_m.mean()),
         "wp1_heading_err_deg_mean": float(e1.mean()),
         "wp2_heading_err_deg_mean": float(np.nanmean(e2)) if arrived.any() else None,
-        "tf_ratio": float(net.tf_s[arrived].mean() / cpc_tf[arrived].mean())
+        "tf_ratio": float(net.tf_s[arrived].mean() / ho.cpc_tf[arrived].mean())
         if arrived.any()
         else None,
     }
