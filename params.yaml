@@ -184,5 +184,5 @@ heading:                        # WN&CNets with heading constraints (paper Sec. 
   free_pairs: true              # also train on the free-heading net's pairs (cpc_dataset, dagger) with zero heading errors (README)
   own_pairs_repeat: 2           # with free_pairs: the heading dataset's training pairs enter this many times (weight against the free ones)
   yaw_rate_cost_s2: 0.0         # the heading training plans' yaw-rate cost (measured at 1e-3, not adopted: README: Headings), s^2/rad^2
-  heading_hold_nodes: 0         # the heading training plans' wp1 heading held at this many nodes either side of the pass (0: paper; README: Headings)
+  heading_hold_nodes: 2         # the heading training plans' wp1 heading held at this many nodes either side of the pass (0: the paper's constraint alone; 2 since 25 December: README: Headings)
   heading_hold_deg: 5.0         # ... within this, deg
