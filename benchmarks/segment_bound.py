@@ -1,7 +1,8 @@
 """How fast the transition could be: each MINCO segment beside a time-optimal one.
 
     python benchmarks/segment_bound.py [--model models] [--task track7|flower]
-        [--nodes 20] [--via-tol 0.2] [--thrust-margin 0] [--rate-share 1] [--out PATH]
+        [--nodes 20] [--via-tol 0.2] [--thrust-margin 0] [--rate-share 1] [--v-in M/S]
+        [--out PATH]
 
 ``transition_segments.py`` shows that track7's lag sits in the MINCO segments, which run
 between two fixed states: the net braking at full thrust and the exit rollout's
@@ -187,9 +188,13 @@ def main() -> None:
     ap.add_argument("--via-tol", type=float, default=None, help="default d_tol_m, m")
     ap.add_argument("--thrust-margin", type=float, default=0.0, help="planned within it, N")
     ap.add_argument("--rate-share", type=float, default=1.0, help="of the body-rate bounds")
+    ap.add_argument("--v-in", type=float, default=None, help="transition.v_in_m_s, m/s")
     ap.add_argument("--out", default=None, help="default results/metrics/<task>_segment_bound.json")
     a = ap.parse_args()
     P = config.load(a.params)
+    if a.v_in is not None:
+        tp = P.transition.model_copy(update={"v_in_m_s": a.v_in})
+        P = P.model_copy(update={"transition": tp})
     veh = P.vehicle.to_vehicle()
     policy, ck = load_policy(a.model)
     sp = P.sim.with_delay(ck["meta"]["delay_s"])
@@ -221,7 +226,7 @@ def main() -> None:
             start=task.start,
             **kw,
         )
-        res = fly(with_hold(ctrl, task, P, sp), task, veh, sp, t_max)
+        res = fly(with_hold(ctrl, task, P, sp, policy), task, veh, sp, t_max)
         tf, _, errs = track_metrics(res.t, res.x[0], task, sp.arrival_radius_m)
         speed = np.linalg.norm(res.x[0][:, quad.V], axis=1)
         inner = (res.t > 0.3) & (res.t < (tf if np.isfinite(tf) else res.t[-1]) - 0.3)
@@ -243,6 +248,7 @@ def main() -> None:
         "via_tol_m": via_tol,
         "thrust_margin_N": m,
         "rate_share": k,
+        "v_in_m_s": P.transition.v_in_m_s,
         "cpc_tf_s": cpc,
         "flights": flights,
         "machine": machine(),

@@ -61,7 +61,7 @@ def main() -> None:
         task = TASKS[name]()
         t_max = mw.flower_t_max_s if name == "flower" else mw.t_max_s
         sg = StopAndGoController(policy, veh, task.waypoints, switch, pass_)
-        res = fly(with_hold(sg, task, P, sp), task, veh, sp, t_max)
+        res = fly(with_hold(sg, task, P, sp, policy), task, veh, sp, t_max)
         tf, vmax, errs = track_metrics(res.t, res.x[0], task, sp.arrival_radius_m)
         row = {
             "task": name,

@@ -105,14 +105,14 @@ def _flight(method: str, res: sim.SimResult, task: Task, sp: SimParams, tp: str,
     return Flight(method, res.t, res.x[0], tf, vmax, errs, tp, extra)
 
 
-def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams, policy: Policy | None = None) -> Any:
+def with_hold(ctrl: Any, task: Task, P: Params, sp: SimParams, policy: Policy) -> Any:
     """``ctrl`` wrapped in the terminal hover hold at the task's end (if ``hold.enabled``;
     ``hold.handover: overshoot`` predicts the net ``policy``)."""
     if not P.hold.enabled:
         return ctrl
     veh = P.vehicle.to_vehicle()
     over = None
-    if P.hold.handover == "overshoot" and policy is not None:
+    if P.hold.handover == "overshoot":
         over = NetOvershoot(policy, veh, sp, P.hold.predict_s)
     return TerminalHold.for_track(
         ctrl, veh, task.start, task.waypoints, P.hold, P.tracking, sp.control_period_s, over
